@@ -1,0 +1,35 @@
+"""The activation function of the neural controller and its derivative.
+
+The paper's (smooth) ReLU is the softplus ``phi(s) = log(1 + e^s)``; its
+derivative is the logistic sigmoid ``phi_d(s) = 1 / (1 + e^-s)``, whose values
+fill the diagonal of ``D`` in the linearization ``-I + D W``.  Both are applied
+elementwise and evaluated in overflow-free forms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import expit, logit as _logit
+
+__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
+
+
+def softplus(s):
+    """``phi(s) = log(1 + exp(s))``, elementwise, without overflow."""
+    return np.logaddexp(0.0, np.asarray(s, dtype=float))
+
+
+def sigmoid(s):
+    """``phi_d(s) = 1 / (1 + exp(-s))``, the derivative of :func:`softplus`."""
+    return expit(np.asarray(s, dtype=float))
+
+
+def logit(p):
+    """Inverse of :func:`sigmoid`: ``log(p / (1 - p))`` for ``p`` in (0, 1)."""
+    return _logit(np.asarray(p, dtype=float))
+
+
+def softplus_inverse(y):
+    """Inverse of :func:`softplus` for ``y > 0``: ``y + log(1 - exp(-y))``."""
+    y = np.asarray(y, dtype=float)
+    return y + np.log(-np.expm1(-y))

@@ -1,0 +1,65 @@
+"""``mtcontrol fit``: fit a neural controller to a set of targets."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from ..fit import METHODS, fit
+from ..targets import h2_norm_squared
+from .common import add_target_arguments, format_table, read_targets
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "fit", help="fit a neural controller to targets (multi-task H2)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description=(
+            "Fit W, B, C and one bias per task so that the linearizations "
+            "(-I + D_i W, B, C) of the neural controller match the targets, minimizing "
+            "sum_i w_i ||Sigma_i^D - Sigma_i^L||_H2^2. Prints the per-task H2 errors and "
+            "the total; --out saves the result as JSON (mtcontrol.FitResult, version 1)."),
+    )
+    add_target_arguments(p)
+    p.add_argument("--order", "-N", type=int, required=True, metavar="N",
+                   help="controller order N (number of neurons)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the optimizer's random starts")
+    p.add_argument("--method", choices=METHODS, default="bfgs",
+                   help="bfgs: batched quasi-Newton multistart; paper-gd: the paper's "
+                        "plain gradient descent")
+    p.add_argument("--restarts", type=int, default=8, help="number of random starts")
+    p.add_argument("--maxiter", type=int, default=None,
+                   help="iterations per start (default: 2000 bfgs, 20000 paper-gd)")
+    p.add_argument("--weights", choices=["none", "relative"], default="none",
+                   help="task weights: none (the paper's objective) or relative "
+                        "(w_i = 1/||Sigma_i^D||^2)")
+    p.add_argument("--z-max", type=float, default=20.0,
+                   help="bound on the pre-activations |z| (inf for none)")
+    p.add_argument("--out", metavar="RESULT.json", help="write the FitResult here")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    targets = read_targets(args)
+    result = fit(targets, args.order, seed=args.seed, method=args.method,
+                 restarts=args.restarts, maxiter=args.maxiter,
+                 weights=None if args.weights == "none" else args.weights,
+                 z_max=args.z_max, progress=not args.no_progress)
+    print(report(result))
+    if args.out:
+        print(f"saved {result.save(args.out)}")
+    return 0
+
+
+def report(result) -> str:
+    """The per-task table printed by ``mtcontrol fit``."""
+    rows = []
+    for i, (t, e) in enumerate(zip(result.targets, result.task_costs)):
+        norm = h2_norm_squared(t)
+        rows.append([i, t.A.shape[0], float(norm), float(e), float(e / norm) if norm else math.inf])
+    text = format_table(["task", "n_i", "||target||^2", "H2 error^2", "relative"], rows)
+    trivial = sum(r[2] for r in rows)
+    return (f"{text}\n\ntotal cost J = {result.cost:.6g}   (trivial C = 0: {trivial:.6g};"
+            f" N = {result.N}, M = {result.M}, method {result.method}, {result.nit} iterations,"
+            f" {result.seconds:.2f} s)\n{result.message}")
