@@ -29,7 +29,8 @@ from .controller import NeuralController
 from .objective import MultiTaskObjective
 from .targets import Target, as_targets, to_statespace
 
-__all__ = ["fit", "FitResult", "batch_bfgs", "random_starts", "METHODS", "FORMAT_VERSION"]
+__all__ = ["fit", "FitResult", "batch_bfgs", "batch_gradient_descent", "random_starts",
+           "initial_point", "METHODS", "FORMAT_VERSION"]
 
 METHODS = ("bfgs", "paper-gd")
 
@@ -422,8 +423,41 @@ def _check_positive_int(name, value, minimum=1):
     return int(value)
 
 
+def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
+    """A user-supplied start as a parameter vector.
+
+    ``init`` is a :class:`FitResult` or a mapping with ``W``, ``B``, ``C`` and either the
+    gains ``D`` ((M, N), in (0, 1)) or the pre-activations ``pre_activation`` ((M, N));
+    pre-activations beyond ``z_max`` are clipped to it.
+    """
+    if isinstance(init, FitResult):
+        W, B, C, z = init.controller.W, init.controller.B, init.controller.C, init.pre_activation
+    else:
+        try:
+            W, B, C = (np.asarray(init[k], dtype=float) for k in ("W", "B", "C"))
+        except (KeyError, TypeError):
+            raise ValueError("init must be a FitResult or a mapping with W, B, C and D "
+                             "(or pre_activation)") from None
+        if "pre_activation" in init:
+            z = np.asarray(init["pre_activation"], dtype=float)
+        elif "D" in init:
+            D = np.asarray(init["D"], dtype=float)
+            if not np.all((D > 0) & (D < 1)):
+                raise ValueError("init: D must lie strictly inside (0, 1)")
+            z = logit(D)
+        else:
+            raise ValueError("init needs D or pre_activation")
+    N, m, p, M = objective.N, objective.m, objective.p, objective.M
+    for name, arr, shape in (("W", W, (N, N)), ("B", B, (N, m)), ("C", C, (p, N)),
+                             ("D/pre_activation", z, (M, N))):
+        if np.shape(arr) != shape:
+            raise ValueError(f"init: {name} must have shape {shape}, got {np.shape(arr)}")
+    lim = objective.z_max * (1 - 1e-9)
+    return objective.pack(W, B, C, np.clip(z, -lim, lim))
+
+
 def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=None,
-        z_max=20.0, progress=False) -> FitResult:
+        z_max=20.0, init=None, plants=None, progress=False) -> FitResult:
     """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
 
     Parameters
@@ -448,6 +482,11 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
         ``D`` into 0/1 masks and makes ``x_eq = softplus(z)`` and the offset ``C x_eq``
         huge, which is bad for the nonlinear controller; 20 keeps ``D`` within 2e-9 of
         the open interval's ends.
+    init : FitResult, mapping or list of them, optional
+        Extra starting points (see :func:`initial_point`), run beside the random ones.
+    plants : sequence of control.StateSpace, optional
+        One plant per target: fit the closed loops instead of the controllers
+        (:func:`mtcontrol.closed_loop.fit_closed_loop`).
     progress : bool
         Show a tqdm progress bar over iterations.
 
@@ -463,9 +502,17 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
     if maxiter is None:
         maxiter = 2000 if method == "bfgs" else 20000
     maxiter = _check_positive_int("maxiter", maxiter)
+    if plants is not None:
+        from .closed_loop import fit_closed_loop
+        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
+                               restarts=restarts, weights=weights, z_max=z_max, init=init,
+                               progress=progress)
     objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
     rng = np.random.default_rng(seed)
     x0 = random_starts(objective, restarts, rng)
+    if init is not None:
+        inits = init if isinstance(init, (list, tuple)) else [init]
+        x0 = np.vstack([x0] + [initial_point(objective, i)[None] for i in inits])
 
     bar = None
     callback = None
