@@ -24,6 +24,10 @@ from .activation import logit, sigmoid, softplus
 __all__ = ["NeuralController", "EquilibriumInfo", "EquilibriumError"]
 
 
+#: States beyond this magnitude count as divergence of the equilibrium iterations.
+_DIVERGED = 1e12
+
+
 class EquilibriumError(RuntimeError):
     """Raised when no equilibrium ``x = Phi(W x + d)`` could be found."""
 
@@ -132,6 +136,8 @@ class NeuralController:
     def _newton(self, x, d, tol, maxiter):
         eye = np.eye(self.N)
         for it in range(1, maxiter + 1):
+            if not np.all(np.abs(x) < _DIVERGED):
+                return x, False, it
             s = self.pre_activation(x, d)
             F = x - softplus(s)
             if np.max(np.abs(F)) <= tol:
@@ -152,7 +158,8 @@ class NeuralController:
                 return x, False, it
             x = x_new
         s = self.pre_activation(x, d)
-        return x, bool(np.max(np.abs(x - softplus(s))) <= tol), maxiter
+        ok = np.all(np.abs(x) < _DIVERGED) and np.max(np.abs(x - softplus(s))) <= tol
+        return x, bool(ok), maxiter
 
     def equilibrium(self, d, x0=None, *, tol=1e-12, maxiter=100, full_output=False):
         """Solve ``x_eq = Phi(W x_eq + d)`` (paper eq. 2) for a fixed bias ``d``.
@@ -189,15 +196,18 @@ class NeuralController:
             x = softplus(d) if x0 is None else np.array(x0, dtype=float)
             for alpha in (0.5, 0.1, 0.02):
                 xk = x.copy()
+                settled = False
                 for k in range(20000):
                     x_next = (1 - alpha) * xk + alpha * softplus(self.pre_activation(xk, d))
-                    if not np.all(np.isfinite(x_next)):
+                    if not np.all(np.abs(x_next) < _DIVERGED):
                         break
-                    if np.max(np.abs(x_next - xk)) < 1e-6 * (1 + np.max(np.abs(xk))):
-                        xk = x_next
-                        break
+                    settled = np.max(np.abs(x_next - xk)) < 1e-6 * (1 + np.max(np.abs(xk)))
                     xk = x_next
+                    if settled:
+                        break
                 its += k + 1
+                if not settled:
+                    continue
                 x_try, ok2, its2 = self._newton(xk, d, tol * (1 + np.max(np.abs(xk))), maxiter)
                 its += its2
                 if ok2:
@@ -257,7 +267,7 @@ class NeuralController:
         bad = ~((D > 0) & (D < 1))
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(f"D must lie strictly inside (0, 1); D{list(idx)} = {D[idx]!r}")
+            raise ValueError(f"D must lie strictly inside (0, 1); D{list(idx)} = {float(D[idx])!r}")
         return self.bias_for_pre_activation(logit(D))
 
     def bias_for_pre_activation(self, z):

@@ -109,7 +109,7 @@ def resolve_weights(weights, targets) -> np.ndarray:
         raise ValueError(f"weights must have shape ({M},) (one per target), got {w.shape}")
     bad = np.flatnonzero(~np.isfinite(w) | (w <= 0))
     if bad.size:
-        raise ValueError(f"weights[{bad[0]}] = {w[bad[0]]!r} is not a positive finite number")
+        raise ValueError(f"weights[{bad[0]}] = {float(w[bad[0]])!r} is not a positive finite number")
     return w
 
 

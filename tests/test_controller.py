@@ -1,0 +1,103 @@
+import control
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mtcontrol.activation import sigmoid, softplus
+from mtcontrol.controller import EquilibriumError, NeuralController
+
+from conftest import stable_W
+
+
+@settings(max_examples=60, deadline=None)
+@given(N=st.integers(1, 8), seed=st.integers(0, 10_000), scale=st.floats(0.1, 5.0))
+def test_theorem1_bias_realizes_any_gains(N, seed, scale):
+    """Theorem 1: for any W and D in (0,1)^N, x_eq = Phi(z), d = z - W Phi(z), z = logit(D)."""
+    rng = np.random.default_rng(seed)
+    W = scale * rng.standard_normal((N, N))          # any W, not only contractive ones
+    D = rng.uniform(0.01, 0.99, N)
+    ctrl = NeuralController(W, np.ones((N, 1)), np.ones((1, N)))
+    d, x_eq = ctrl.bias_for(D)
+    s = W @ x_eq + d
+    assert np.max(np.abs(x_eq - softplus(s))) < 1e-10 * (1 + np.max(np.abs(x_eq)))
+    assert np.allclose(sigmoid(s), D, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ctrl.gains(d, x_eq), D, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(N=st.integers(1, 6), seed=st.integers(0, 10_000))
+def test_equilibrium_newton_finds_the_theorem1_point(N, seed):
+    # With ||W|| < 1 the map x -> Phi(W x + d) is a contraction: the equilibrium is unique.
+    rng = np.random.default_rng(seed)
+    W = stable_W(rng, N)
+    ctrl = NeuralController(W, np.ones((N, 1)), np.ones((1, N)))
+    d, x_eq = ctrl.bias_for(rng.uniform(0.05, 0.95, N))
+    x, info = ctrl.equilibrium(d, full_output=True)
+    assert info.residual < 1e-10
+    np.testing.assert_allclose(x, x_eq, atol=1e-9)
+
+
+def test_equilibrium_fallback_and_failure():
+    # A strongly self-exciting neuron: x = softplus(2x + d) has no solution for d = 0.
+    ctrl = NeuralController([[2.0]], [[1.0]], [[1.0]])
+    with pytest.raises(EquilibriumError, match="no equilibrium"):
+        ctrl.equilibrium(np.array([0.0]))
+    # With d very negative two equilibria exist; the one found is a true fixed point.
+    x, info = ctrl.equilibrium(np.array([-5.0]), full_output=True)
+    assert abs(x[0] - softplus(2 * x[0] - 5.0)) < 1e-10
+    assert info.method in ("newton", "damped-iteration")
+
+
+def test_linearize_matches_python_control_numerical_linearization(rng):
+    N, m, p = 4, 2, 3
+    W = 1.5 * rng.standard_normal((N, N))
+    B = rng.standard_normal((N, m))
+    C = rng.standard_normal((p, N))
+    ctrl = NeuralController(W, B, C)
+    d, x_eq = ctrl.bias_for(rng.uniform(0.1, 0.9, N))
+    lin = ctrl.linearize(d, x_eq)
+    sys = ctrl.to_nlsys(d, x_eq)
+    num = control.linearize(sys, x_eq, np.zeros(m), eps=1e-6)
+    # control.linearize differences forward: error ~ eps * |second derivative|.
+    np.testing.assert_allclose(lin.A, num.A, atol=1e-5)
+    np.testing.assert_allclose(lin.B, num.B, atol=1e-9)
+    np.testing.assert_allclose(lin.C, num.C, atol=1e-9)
+    np.testing.assert_allclose(num.D, 0, atol=1e-12)
+    # The command is zero at rest and the state is at rest at x_eq.
+    assert np.allclose(sys._rhs(0, x_eq, np.zeros(m)), 0, atol=1e-12)
+    assert np.allclose(sys._out(0, x_eq, np.zeros(m)), 0, atol=1e-12)
+    np.testing.assert_allclose(lin.A, -np.eye(N) + np.diag(sigmoid(W @ x_eq + d)) @ W)
+
+
+def test_nonlinear_system_simulates_in_python_control(rng):
+    N = 3
+    ctrl = NeuralController(stable_W(rng, N), rng.standard_normal((N, 1)), rng.standard_normal((1, N)))
+    d, x_eq = ctrl.bias_for(np.full(N, 0.5))
+    sys = ctrl.to_nlsys(d, x_eq)
+    t = np.linspace(0, 5, 201)
+    resp = control.input_output_response(sys, t, 1e-4 * np.sin(t), X0=x_eq,
+                                         solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-13})
+    lin = control.forced_response(ctrl.linearize(d, x_eq), t, 1e-4 * np.sin(t))
+    np.testing.assert_allclose(resp.outputs, lin.outputs, atol=1e-8)
+
+
+@pytest.mark.parametrize("D, pattern", [
+    (np.array([0.5, 1.0]), r"strictly inside \(0, 1\); D\[1\] = 1\.0"),
+    (np.array([0.0, 0.5]), r"D\[0\] = 0\.0"),
+    (np.array([0.5, 0.5, 0.5]), "shape"),
+])
+def test_bias_for_rejects_gains_outside_the_interval(D, pattern):
+    ctrl = NeuralController(np.eye(2), np.ones((2, 1)), np.ones((1, 2)))
+    with pytest.raises(ValueError, match=pattern):
+        ctrl.bias_for(D)
+
+
+@pytest.mark.parametrize("W, B, C, pattern", [
+    (np.ones((2, 3)), np.ones((2, 1)), np.ones((1, 2)), "square"),
+    (np.eye(2), np.ones((3, 1)), np.ones((1, 2)), "B has 3 rows"),
+    (np.eye(2), np.ones((2, 1)), np.ones((1, 3)), "C has 3 columns"),
+    (np.array([[np.nan, 0], [0, 1]]), np.ones((2, 1)), np.ones((1, 2)), "NaN"),
+])
+def test_controller_rejects_bad_matrices(W, B, C, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        NeuralController(W, B, C)
