@@ -1,0 +1,137 @@
+"""``mtcontrol bounds``: the bounds of Section 4 of the paper for a target set."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from ..bounds import (impulse_lower_bound, impulse_peak_error, l1_error, scalar_l1_lower_bound,
+                      upper_bound)
+from .common import add_target_arguments, read_targets
+
+NOT_SCALAR = "targets are not first-order SISO with b c > 0"
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "bounds", help="upper and lower bounds on the multi-task cost (Theorems 3-5)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Evaluate the bounds of Section 4 of the paper for a target set and a\n"
+            "controller order N:\n\n"
+            "  trivial        sum_i ||Sigma_i^D||_H2^2, the cost of any controller with C = 0\n"
+            "  Theorem 3      upper bound on min J (balanced truncation of the parallel\n"
+            "                 system to order N), with the order R of its minimal\n"
+            "                 realization, and the cost of the controller its proof builds\n"
+            "  Theorem 4      lower bound on J_2 = sum_i sup_t ||g_i^D(t) - g_i^L(t)||_2\n"
+            "  Theorem 5      lower bound on J_1 (sum of L1 impulse-response errors) of a\n"
+            "                 first-order controller, for first-order SISO targets with\n"
+            "                 b c > 0 only; printed as stated and corrected (sharp)\n\n"
+            "With --fit, a controller is also fitted (started from Theorem 3's\n"
+            "construction and --restarts random points) and its cost J and J_2 (and J_1\n"
+            "when Theorem 5 applies and N = 1) are printed beside the bounds."),
+        epilog=("examples:\n"
+                "  mtcontrol bounds targets.json --order 4\n"
+                "  mtcontrol bounds --random 5 --target-seed 3 --order 2 --fit --json out.json"),
+    )
+    add_target_arguments(p)
+    p.add_argument("--order", "-N", type=int, required=True, metavar="N",
+                   help="controller order N (number of neurons)")
+    p.add_argument("--fit", action="store_true",
+                   help="also fit a controller and print its cost and J_2 beside the bounds")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the fit's random starts (default 0)")
+    p.add_argument("--restarts", type=int, default=4,
+                   help="random starts of the fit besides the construction (default 4)")
+    p.add_argument("--maxiter", type=int, default=None,
+                   help="iterations per start of the fit (default: fit's default)")
+    p.add_argument("--json", metavar="OUT.json", help="also write every figure to this JSON file")
+    p.add_argument("--no-progress", action="store_true", help="hide the fit's progress bar")
+    p.set_defaults(func=run)
+
+
+def _theorem5(targets):
+    try:
+        return scalar_l1_lower_bound(targets)
+    except ValueError:
+        return None
+
+
+def run(args) -> int:
+    targets = read_targets(args)
+    if args.order < 1:
+        raise ValueError(f"--order must be a positive integer, got {args.order}")
+    ub = upper_bound(targets, args.order)
+    t4 = impulse_lower_bound(targets)
+    t5 = _theorem5(targets)
+    rows = [
+        ["trivial bound (C = 0)", ub.trivial, "upper bound on min J"],
+        ["Theorem 3 upper bound", ub.value,
+         f"R = {ub.R} ({ub.case}), J^B = {ub.J_B:.4g}, ||Delta C||_F = {ub.delta_C_norm:.4g}"],
+        ["Theorem 3 construction cost", ub.construction.cost,
+         "cost of the proof's controller (an upper bound on min J)"],
+        ["Theorem 4 lower bound on J_2", t4, "J_2 = sum_i sup_t ||g_i^D - g_i^L||_2"],
+    ]
+    if t5 is None:
+        rows.append(["Theorem 5 lower bound on J_1", "n/a", NOT_SCALAR])
+    else:
+        rows.append(["Theorem 5 lower bound on J_1", t5.value,
+                     f"as printed, pair {t5.pair}, for N = 1 controllers"])
+        rows.append(["Theorem 5, corrected (sharp)", t5.sharp_value,
+                     f"pair {t5.sharp_pair}; exact optimum when M = 2"])
+    record = {"N": ub.N, "M": ub.M, "trivial": ub.trivial, "theorem3": ub.summary(),
+              "theorem4_J2_lower_bound": t4,
+              "theorem5": None if t5 is None else {
+                  "value": t5.value, "pair": t5.pair, "terms": t5.terms,
+                  "sharp_value": t5.sharp_value, "sharp_pair": t5.sharp_pair}}
+    if args.fit:
+        rows += _fit_rows(args, targets, ub, t5, record)
+    print(f"M = {ub.M} targets, controller order N = {ub.N}\n")
+    print(format_rows(rows))
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record, indent=1, default=_json_default))
+        print(f"\nsaved {path}")
+    return 0
+
+
+def _fit_rows(args, targets, ub, t5, record):
+    from ..fit import fit
+
+    init = ub.construction.as_init() if math.isfinite(ub.construction.cost) else None
+    result = fit(targets, args.order, seed=args.seed, restarts=max(args.restarts, 1),
+                 maxiter=args.maxiter, init=init, progress=not args.no_progress)
+    J2 = impulse_peak_error(result)
+    rows = [["fitted cost J", result.cost, f"{result.method}, {result.nit} iterations"],
+            ["fitted J_2", J2, "peak impulse-response error of the fit"]]
+    record["fit"] = {"cost": result.cost, "J2": J2, "nit": result.nit,
+                     "success": result.success, "seed": args.seed}
+    if t5 is not None and args.order == 1:
+        J1 = l1_error(result)
+        rows.append(["fitted J_1", J1, "L1 impulse-response error of the fit"])
+        record["fit"]["J1"] = J1
+    return rows
+
+
+def format_rows(rows) -> str:
+    """The table printed by ``mtcontrol bounds``: name, value (6 digits), note."""
+    def cell(v):
+        if isinstance(v, float):
+            return "inf" if math.isinf(v) else f"{v:.6g}"
+        return str(v)
+    cells = [(str(a), cell(b), str(c)) for a, b, c in rows]
+    w0 = max(len("quantity"), *(len(c[0]) for c in cells))
+    w1 = max(len("value"), *(len(c[1]) for c in cells))
+    lines = [f"{'quantity'.ljust(w0)}  {'value'.rjust(w1)}  note",
+             f"{'-' * w0}  {'-' * w1}  ----"]
+    lines += [f"{a.ljust(w0)}  {b.rjust(w1)}  {c}".rstrip() for a, b, c in cells]
+    return "\n".join(lines)
+
+
+def _json_default(obj):
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"cannot write {type(obj).__name__} as JSON")
