@@ -161,6 +161,13 @@ class NeuralController:
         ok = np.all(np.abs(x) < _DIVERGED) and np.max(np.abs(x - softplus(s))) <= tol
         return x, bool(ok), maxiter
 
+    def _tolerance(self, tol, x, d):
+        """``tol (1 + max|x|)`` plus the rounding floor of evaluating ``W x + d``."""
+        xm = np.max(np.abs(x))
+        floor = 16 * np.finfo(float).eps * (np.max(np.abs(d))
+                                            + np.max(np.abs(self.W).sum(axis=1)) * xm)
+        return tol * (1 + xm) + floor
+
     def equilibrium(self, d, x0=None, *, tol=1e-12, maxiter=100, full_output=False):
         """Solve ``x_eq = Phi(W x_eq + d)`` (paper eq. 2) for a fixed bias ``d``.
 
@@ -176,7 +183,8 @@ class NeuralController:
         x0 : (N,) array_like, optional
             Initial guess.
         tol : float
-            Tolerance on ``max |x - Phi(W x + d)|`` (scaled by ``1 + max |x|``).
+            Tolerance on ``max |x - Phi(W x + d)|`` (scaled by ``1 + max |x|``, plus the
+            rounding floor ``16 eps (max |d| + ||W||_inf max |x|)`` of ``W x + d``).
         maxiter : int
             Newton iterations per attempt.
         full_output : bool
@@ -189,7 +197,7 @@ class NeuralController:
         """
         d = self._bias(d)
         x = softplus(d) if x0 is None else np.array(x0, dtype=float)
-        x_newton, ok, its = self._newton(x, d, tol * (1 + np.max(np.abs(x))), maxiter)
+        x_newton, ok, its = self._newton(x, d, self._tolerance(tol, x, d), maxiter)
         method = "newton"
         if not ok:
             method = "damped-iteration"
@@ -208,7 +216,7 @@ class NeuralController:
                 its += k + 1
                 if not settled:
                     continue
-                x_try, ok2, its2 = self._newton(xk, d, tol * (1 + np.max(np.abs(xk))), maxiter)
+                x_try, ok2, its2 = self._newton(xk, d, self._tolerance(tol, xk, d), maxiter)
                 its += its2
                 if ok2:
                     x_newton = x_try

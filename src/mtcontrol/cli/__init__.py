@@ -8,7 +8,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["fit"]
+COMMANDS = ["fit", "adapt", "reproduce", "bounds", "demo"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,583 @@
+"""Resumable parallel sweeps of fits: tasks, a crash-safe result store, and executors.
+
+A sweep is a list of :class:`Task` objects, one fit each (a set of random targets, a
+number of targets ``M``, a controller order ``N``, a method and a seed).
+:func:`run_sweep` runs the tasks that its output directory does not hold yet and
+appends one row per finished fit to ``results.jsonl`` there.
+
+Rows
+    A row (:meth:`Task.run`) holds the task's fields, the fitted ``cost``, the per-task
+    ``task_costs``, the trivial cost ``sum_i ||Sigma_i^D||^2`` (what ``C = 0``
+    achieves), the Theorem 3 ``bound``, ``success``, ``nit`` and the wall time
+    ``seconds``.  Everything but ``seconds`` is a function of the task alone: it does
+    not depend on the backend, the number of workers or the order of completion.
+
+Store (:class:`ResultStore`)
+    Each row is one JSON line written with a single ``write`` and ``fsync``'d, by the
+    driver process only (workers return rows; they never touch the files, so a Dask
+    cluster needs no shared file system).  A line counts only if it is complete: it
+    ends with a newline, parses, and has every row field.  An incomplete *last* line is
+    what a kill leaves behind; it is cut off (with a warning) and its task is run
+    again.  An unreadable line anywhere else is not a kill's doing, so it is an error,
+    never silently skipped.  A lock file keeps two sweeps from writing one directory.
+    When a sweep completes, ``results.jsonl`` is rewritten in canonical order (sorted
+    by the task fields) and ``results.csv`` is written next to it, so a sweep that was
+    killed and resumed ends with the same files as one that was not (but for
+    ``seconds``).
+
+Backends
+    ``workers=0``: in this process, serially.  ``workers=K >= 1``: a local
+    :class:`concurrent.futures.ProcessPoolExecutor` of ``K`` processes (``forkserver``
+    start, so threads of the parent are not forked; one BLAS thread per worker, see
+    :data:`WORKER_ENVIRONMENT`).  As with any ``multiprocessing`` code, a script that
+    calls :func:`run_sweep` with several workers needs an
+    ``if __name__ == "__main__":`` guard.  ``scheduler="tcp://HOST:PORT"``
+    (or a ``distributed.Client``): an existing Dask cluster, through
+    ``dask.distributed`` (the optional extra ``mtcontrol[dask]``); its workers must be
+    able to import ``mtcontrol``.
+
+Rows are keyed by the task fields, not by the code version: after changing the fit,
+use a fresh directory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import fcntl
+import json
+import multiprocessing
+import multiprocessing.forkserver
+import os
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+__all__ = ["Task", "ResultStore", "run_sweep", "run_task", "read_rows", "rows_equal",
+           "row_key", "default_workers", "ROW_FIELDS", "TASK_FIELDS", "DEFAULT_METHOD"]
+
+#: Fields of a :class:`Task`; together they identify a row.
+TASK_FIELDS = ("experiment", "set_index", "M", "N", "method", "set_seed", "n", "seed",
+               "restarts", "maxiter", "bound")
+
+#: Columns of a row, in the order of ``results.csv``.
+ROW_FIELDS = TASK_FIELDS[:-1] + ("cost", "bound", "trivial_cost", "task_costs", "success",
+                                 "nit", "seconds")
+
+JSONL_NAME = "results.jsonl"
+CSV_NAME = "results.csv"
+LOCK_NAME = ".results.lock"
+
+
+def _default_method() -> str:
+    import inspect
+    from .fit import fit
+    return inspect.signature(fit).parameters["method"].default
+
+
+#: The method of :func:`mtcontrol.fit` when none is given; a task records it by name.
+DEFAULT_METHOD = _default_method()
+
+
+def _check_int(name, value, minimum, label):
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{label}: {name} must be an integer >= {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One fit of a sweep.
+
+    Parameters
+    ----------
+    experiment : str
+        Name of the protocol the task belongs to (``"fig3"``, ``"fig4"``, ...).
+    set_index : int
+        Index of the target set within the protocol.
+    M, N : int
+        Number of targets and controller order.
+    set_seed : int
+        Seed of the target set: the targets are the first ``M`` systems drawn by
+        ``mtcontrol.random_targets(M', n, seed=set_seed)`` for any ``M' >= M`` (the draw
+        is sequential, so ``random_targets(M, ...)`` is exactly the first ``M`` of a larger
+        draw with the same seed).
+    seed : int
+        Seed of the fit (``mtcontrol.fit(..., seed=seed)``).
+    n : int
+        State size of each target (2 in the paper).
+    method : str
+        Fit method (``mtcontrol.fit.METHODS``; default :data:`DEFAULT_METHOD`, that of
+        :func:`mtcontrol.fit`).
+    restarts, maxiter : int or None
+        Passed to :func:`mtcontrol.fit`; ``None`` keeps its defaults.
+    bound : bool
+        Whether the row gets the Theorem 3 upper bound
+        (``mtcontrol.bounds.upper_bound(targets, N).value``); otherwise ``bound`` is
+        ``None``.
+
+    Notes
+    -----
+    To sweep another family of targets, subclass :class:`Task`, override
+    :meth:`targets` and give the subclass another ``experiment`` name; the subclass must
+    be importable by the workers.
+    """
+
+    experiment: str
+    set_index: int
+    M: int
+    N: int
+    set_seed: int
+    seed: int
+    n: int = 2
+    method: str = DEFAULT_METHOD
+    restarts: int | None = None
+    maxiter: int | None = None
+    bound: bool = True
+
+    def __post_init__(self):
+        label = f"task {self.experiment!r} set {self.set_index!r}"
+        if not isinstance(self.experiment, str) or not self.experiment:
+            raise ValueError(f"{label}: experiment must be a nonempty string")
+        for name, minimum in (("set_index", 0), ("M", 1), ("N", 1), ("set_seed", 0),
+                              ("seed", 0), ("n", 1)):
+            _check_int(name, getattr(self, name), minimum, label)
+        for name in ("restarts", "maxiter"):
+            if getattr(self, name) is not None:
+                _check_int(name, getattr(self, name), 1, label)
+        from .fit import METHODS
+        if self.method not in METHODS:
+            raise ValueError(f"{label}: method must be one of {METHODS}, got {self.method!r}")
+        if not isinstance(self.bound, bool):
+            raise ValueError(f"{label}: bound must be True or False, got {self.bound!r}")
+
+    @property
+    def key(self) -> tuple:
+        """The task fields as a tuple: what identifies the task's row."""
+        return tuple(getattr(self, f) for f in TASK_FIELDS)
+
+    def describe(self) -> str:
+        return f"{self.experiment} set {self.set_index} M={self.M} N={self.N} {self.method}"
+
+    def expected_cost(self) -> float:
+        """A rough proxy of the fit's time, in arbitrary units: ``40 + M N (M + N)``.
+
+        Measured on the default fit of the paper's targets it is about proportional to
+        the seconds (about 12 ms a unit on the 2-core development machine).  The sweep
+        submits the largest tasks first, so that the last to finish are short ones, and
+        weighs its progress bar (and so its ETA) with it.
+        """
+        return 40.0 + self.M * self.N * (self.M + self.N)
+
+    def targets(self) -> list:
+        """The task's ``M`` targets (``control.StateSpace``)."""
+        from .targets import random_targets
+        return random_targets(self.M, self.n, seed=self.set_seed)
+
+    def run(self) -> dict:
+        """Fit (and bound) the task; return its row (see :data:`ROW_FIELDS`)."""
+        from .fit import fit
+        from .targets import as_targets, h2_norm_squared
+        start = time.perf_counter()
+        targets = as_targets(self.targets())
+        options = {k: getattr(self, k) for k in ("restarts", "maxiter")
+                   if getattr(self, k) is not None}
+        result = fit(targets, self.N, seed=self.seed, method=self.method, **options)
+        bound = _upper_bound(targets, self.N) if self.bound else None
+        row = {f: getattr(self, f) for f in TASK_FIELDS if f != "bound"}
+        row.update(
+            cost=float(result.cost),
+            bound=bound,
+            trivial_cost=float(sum(h2_norm_squared(t) for t in targets)),
+            task_costs=[float(c) for c in result.task_costs],
+            success=bool(result.success),
+            nit=int(result.nit),
+            seconds=time.perf_counter() - start,
+        )
+        return row
+
+
+def _upper_bound(targets, N) -> float:
+    try:
+        from .bounds import upper_bound
+    except ImportError as exc:  # bounds.py is optional for sweeps run with bound=False
+        raise ImportError(f"the Theorem 3 bound needs mtcontrol.bounds ({exc}); "
+                          "run the tasks with bound=False") from exc
+    return float(upper_bound(targets, N).value)
+
+
+def run_task(task: Task) -> dict:
+    """Module-level entry point for the workers: ``task.run()``."""
+    return task.run()
+
+
+def row_key(row: dict) -> tuple:
+    """The task key of a row (``bound`` is recorded as whether a bound was asked for)."""
+    return tuple(row[f] for f in TASK_FIELDS[:-1]) + (row["bound"] is not None,)
+
+
+def rows_equal(a: dict, b: dict) -> bool:
+    """Whether two rows agree in every field but the wall time ``seconds``."""
+    return ({k: v for k, v in a.items() if k != "seconds"}
+            == {k: v for k, v in b.items() if k != "seconds"})
+
+
+def _sort_key(row: dict) -> tuple:
+    # None (a fit default) sorts before any number; strings among strings.
+    return tuple((0, "") if v is None else (1, v) for v in row_key(row))
+
+
+class ResultStore:
+    """The rows of a sweep directory, in ``results.jsonl``; use as a context manager.
+
+    Entering takes an exclusive lock on the directory (``.results.lock``; the lock dies
+    with its process, even on SIGKILL), reads every complete row and cuts off an
+    incomplete last line (:attr:`repaired` is then the number of bytes removed).
+
+    Parameters
+    ----------
+    directory : path
+        Created if missing.
+
+    Raises
+    ------
+    ValueError
+        If another sweep holds the directory, if a line other than the last is not a
+        complete row, or if two rows for the same task disagree.
+    """
+
+    def __init__(self, directory):
+        self.directory = Path(directory)
+        self.path = self.directory / JSONL_NAME
+        self.rows: dict[tuple, dict] = {}
+        self.repaired = 0
+        self._lock = None
+        self._fd = None
+
+    def __enter__(self) -> "ResultStore":
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._lock = open(self.directory / LOCK_NAME, "a")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            self._lock = None
+            raise ValueError(f"{self.directory} is in use by another running sweep") from None
+        try:
+            self._load()
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self._lock is not None:
+            self._lock.close()  # releases the flock
+            self._lock = None
+
+    def _load(self):
+        data = self.path.read_bytes() if self.path.exists() else b""
+        rows, good, why = _scan(data, self.path)
+        if why:
+            self._cut(good, len(data), rows, why)
+        for number, row in enumerate(rows, start=1):
+            self._add(row, number)
+
+    def _cut(self, offset, size, rows, why):
+        warnings.warn(f"{self.path}: line {len(rows) + 1} {why} (left by an interrupted "
+                      f"sweep); removed {size - offset} bytes, its fit will be run again",
+                      RuntimeWarning, stacklevel=4)
+        with open(self.path, "r+b") as fh:
+            fh.truncate(offset)
+            fh.flush()
+            os.fsync(fh.fileno())
+        self.repaired = size - offset
+
+    def _add(self, row, number=None):
+        key = row_key(row)
+        old = self.rows.get(key)
+        if old is not None:
+            if not rows_equal(old, row):
+                where = f", line {number}" if number else ""
+                raise ValueError(f"{self.path}{where}: two different rows for the same task "
+                                 f"{dict(zip(TASK_FIELDS, key))}")
+            return
+        self.rows[key] = row
+
+    def append(self, row: dict) -> None:
+        """Add a row and make it durable: one ``write`` of the whole line, then ``fsync``."""
+        missing = [f for f in ROW_FIELDS if f not in row]
+        if missing:
+            raise ValueError(f"row lacks the fields {missing}")
+        data = (json.dumps(row, separators=(",", ":")) + "\n").encode()
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._fd, view):]
+        os.fsync(self._fd)
+        self._add(row)
+
+    def canonical_rows(self) -> list[dict]:
+        """Every row, sorted by its task fields."""
+        return sorted(self.rows.values(), key=_sort_key)
+
+    def finalize(self) -> None:
+        """Rewrite ``results.jsonl`` in canonical order and write ``results.csv``.
+
+        Both files are written to temporary names and renamed, so a kill during this
+        step leaves the previous, complete file.
+        """
+        rows = self.canonical_rows()
+        text = "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in rows)
+        _atomic_write(self.path, text)
+        os.close(self._fd)  # the old inode is gone; append to the new one
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        _atomic_write(self.directory / CSV_NAME, _csv_text(rows))
+
+
+def _parse_row(line: bytes):
+    try:
+        row = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not isinstance(row, dict) or any(f not in row for f in ROW_FIELDS):
+        return None
+    return row
+
+
+def _scan(data: bytes, path):
+    """Split a store's bytes into complete rows.
+
+    Returns ``(rows, good, why)``: ``good`` is the length of the prefix made of complete
+    lines and ``why`` says what is wrong with the rest (``None`` if nothing).  Only the
+    last line may be incomplete; a bad line before it raises ``ValueError``.
+    """
+    *lines, tail = data.split(b"\n")
+    # ``tail`` is b"" when the data end with a newline; anything else is a last line
+    # without its newline, incomplete by definition.
+    rows, good = [], 0
+    for number, line in enumerate(lines, start=1):
+        row = _parse_row(line)
+        if row is None:
+            if number == len(lines) and not tail:
+                return rows, good, "is not a complete row"
+            raise ValueError(f"{path}, line {number}: not a complete result row "
+                             "(only the last line can be left incomplete by a kill); "
+                             "fix or remove the line")
+        rows.append(row)
+        good += len(line) + 1
+    return rows, good, ("has no final newline" if tail else None)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _csv_text(rows) -> str:
+    import io
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(ROW_FIELDS)
+    for r in rows:
+        writer.writerow(["" if r[f] is None else json.dumps(r[f]) if f == "task_costs"
+                         else repr(r[f]) if isinstance(r[f], float) else r[f]
+                         for f in ROW_FIELDS])
+    return buf.getvalue()
+
+
+def default_workers() -> int:
+    """All the cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+# ---------------------------------------------------------------------------------------
+# Executors: each yields rows as the tasks finish.
+# ---------------------------------------------------------------------------------------
+
+def _run_serial(tasks) -> Iterator[dict]:
+    for task in tasks:
+        yield _checked(task, task.run)
+
+
+def _checked(task, call, *args):
+    try:
+        return call(*args)
+    except Exception as exc:
+        raise RuntimeError(f"task {task.describe()} failed: {exc}") from exc
+
+
+#: Set (where unset) in the fork server the workers fork from: the parallelism is
+#: across fits, so one BLAS thread per worker (as Dask's nanny does for its workers).
+WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                      "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _environment(values):
+    added = [k for k in values if k not in os.environ]
+    os.environ.update({k: values[k] for k in added})
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _run_processes(tasks, workers) -> Iterator[dict]:
+    context = multiprocessing.get_context("forkserver")
+    # The fork server imports the package once (with single-threaded BLAS); each worker
+    # then forks from it, ready to fit.  It stays up for later sweeps of this process.
+    context.set_forkserver_preload(["mtcontrol.sweep"])
+    with _environment(WORKER_ENVIRONMENT):
+        multiprocessing.forkserver.ensure_running()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    try:
+        futures = {pool.submit(run_task, t): t for t in tasks}
+        for future in as_completed(futures):
+            yield _checked(futures[future], future.result)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(tasks, scheduler) -> Iterator[dict]:
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError as exc:
+        raise ImportError("--scheduler needs dask.distributed: pip install 'mtcontrol[dask]'") \
+            from exc
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler) if own else scheduler
+    futures = []
+    try:
+        futures = client.map(run_task, list(tasks), pure=False)
+        index = {f.key: t for f, t in zip(futures, tasks)}
+        for future in dask_completed(futures):
+            yield _checked(index[future.key], future.result)
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+        if own:
+            client.close()
+
+
+def _executor(tasks, workers, scheduler):
+    if scheduler is not None:
+        return _run_dask(tasks, scheduler)
+    if workers == 0:
+        return _run_serial(tasks)
+    return _run_processes(tasks, min(workers, len(tasks)))
+
+
+class _Progress:
+    """A tqdm bar over the whole sweep, weighted by :meth:`Task.expected_cost` so that
+    its ETA accounts for long and short fits; the count of fits is in its postfix."""
+
+    def __init__(self, tasks, pending, enabled):
+        from tqdm.auto import tqdm
+        self.total, self.done = len(tasks), len(tasks) - len(pending)
+        weight = sum(t.expected_cost() for t in tasks)
+        left = sum(t.expected_cost() for t in pending)
+        # disable=None: tqdm shows the bar only on a terminal.
+        self.bar = tqdm(total=weight, initial=weight - left, desc="sweep", smoothing=0.1,
+                        bar_format="{desc} {percentage:3.0f}%|{bar}| "
+                                   "[{elapsed}<{remaining}{postfix}]",
+                        dynamic_ncols=True, disable=None if enabled else True,
+                        file=sys.stderr, postfix=f"{self.done}/{self.total} fits")
+
+    def update(self, task, row):
+        self.done += 1
+        self.bar.set_postfix_str(f"{self.done}/{self.total} fits, last: {task.experiment} "
+                                 f"set {task.set_index} M={task.M} N={task.N} "
+                                 f"J={row['cost']:.3g}", refresh=False)
+        self.bar.update(task.expected_cost())
+
+    def close(self):
+        self.bar.close()
+
+
+def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
+              scheduler=None, progress: bool = False) -> list[dict]:
+    """Run the tasks that ``directory`` does not hold yet; return every task's row.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        Distinct tasks.
+    directory : path
+        Where ``results.jsonl`` and ``results.csv`` live (see the module docstring).
+        Rows already there for these tasks are reused, rows for other tasks are kept.
+    workers : int, optional
+        Local worker processes (default: all cores).  0 runs the fits in this process,
+        one after the other (with this process's BLAS threads, which can be much slower
+        on a loaded machine than one BLAS thread per worker).
+    scheduler : str or distributed.Client, optional
+        Address of a running Dask scheduler (``"tcp://HOST:PORT"``) or a client; the
+        tasks then run on that cluster and ``workers`` must not be given.
+    progress : bool
+        Show a tqdm bar with an ETA over the whole sweep (only on a terminal).
+
+    Returns
+    -------
+    list of dict
+        One row per task, in the order of ``tasks``.
+    """
+    tasks = list(tasks)
+    for i, task in enumerate(tasks):
+        if not isinstance(task, Task):
+            raise ValueError(f"tasks[{i}] is not a mtcontrol.sweep.Task "
+                             f"(got {type(task).__name__})")
+    seen = {}
+    for i, task in enumerate(tasks):
+        if task.key in seen:
+            raise ValueError(f"tasks[{i}] repeats tasks[{seen[task.key]}] ({task.describe()})")
+        seen[task.key] = i
+    if scheduler is not None and workers is not None:
+        raise ValueError("give either workers (local processes) or scheduler (Dask), not both")
+    if workers is None:
+        workers = default_workers()
+    _check_int("workers", workers, 0, "run_sweep")
+    with ResultStore(directory) as store:
+        # Largest first: with K workers the sweep then ends on short fits, not long ones.
+        pending = sorted((t for t in tasks if t.key not in store.rows),
+                         key=lambda t: -t.expected_cost())
+        by_key = {t.key: t for t in pending}
+        bar = _Progress(tasks, pending, progress)
+        try:
+            if pending:
+                with contextlib.closing(_executor(pending, workers, scheduler)) as results:
+                    for row in results:
+                        store.append(row)
+                        bar.update(by_key[row_key(row)], row)
+        finally:
+            bar.close()
+        store.finalize()
+        return [store.rows[t.key] for t in tasks]
+
+
+def read_rows(directory) -> list[dict]:
+    """The complete rows of a sweep directory, in canonical order.
+
+    Read-only: it takes no lock and leaves an incomplete last line (an interrupted
+    sweep's) in place, skipping it; a bad line before the last raises ``ValueError``.
+    """
+    path = Path(directory) / JSONL_NAME
+    rows, _, _ = _scan(path.read_bytes() if path.exists() else b"", path)
+    return sorted(rows, key=_sort_key)
