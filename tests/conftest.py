@@ -1,3 +1,11 @@
+import os
+
+# The problem's matrices are tiny: multithreaded BLAS only adds contention on a shared
+# machine (measured: one fit 5 s with one thread, 60-100 s with default threading).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 

@@ -8,6 +8,8 @@ import argparse
 import importlib
 import sys
 
+from threadpoolctl import threadpool_limits
+
 COMMANDS = ["fit", "adapt", "reproduce", "bounds", "demo"]
 
 
@@ -33,7 +35,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        # The matrices are tiny: threaded BLAS only adds contention (measured 5 s
+        # against 60-100 s for one fit on a loaded 2-core machine).
+        with threadpool_limits(limits=1, user_api="blas"):
+            return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
         print(f"mtcontrol {args.command}: error: {exc}", file=sys.stderr)
         return 2
