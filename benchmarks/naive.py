@@ -12,8 +12,11 @@ Choices (a naive user's, written reasonably, not deliberately slowly):
 * Starts: ``W`` Gaussian scaled to spectral norm 0.9 (every ``-I + D_i W`` is then
   Hurwitz), ``B``, ``C`` entries ``N(0, 1/N)``, ``z`` entries ``N(0, 1)`` -- the same
   distribution as :func:`mtcontrol.fit.random_starts`.
-* Outside the Hurwitz set the cost is ``inf`` with a zero gradient; SciPy's line search
-  then shortens the step (a finite "large value" such as 1e10 measured no better).
+* Outside the Hurwitz set the cost is ``inf`` with a zero gradient: SciPy's Wolfe line
+  searches back off from such a trial, and when they cannot find an acceptable step BFGS
+  stops ("precision loss"), as most runs eventually do.
+* Best of 20 runs, ``maxiter=3000`` each (the issue's baseline), SciPy's default
+  tolerances.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ Architectures for Multi-Task Control" (Casti, Baggio, Zampieri, Pasqualetti).
 """
 
 from .activation import logit, sigmoid, softplus, softplus_inverse
+from .adapt import AdaptResult, adapt
 from .controller import EquilibriumError, NeuralController
 from .fit import FitResult, fit
 from .objective import MultiTaskObjective, NotHurwitzError, cost_and_gradient, task_costs
@@ -18,4 +19,5 @@ __all__ = [
     "NeuralController", "EquilibriumError", "cost_and_gradient", "task_costs",
     "MultiTaskObjective", "NotHurwitzError", "fit", "FitResult", "as_targets",
     "random_targets", "h2_norm_squared", "softplus", "sigmoid", "logit", "softplus_inverse",
+    "adapt", "AdaptResult",
 ]

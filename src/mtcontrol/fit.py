@@ -2,17 +2,27 @@
 
 :func:`fit` minimizes the multi-task H2 cost (paper eq. 5) over ``W``, ``B``, ``C`` and
 the per-task pre-activations ``z_i`` (``D_i = sigmoid(z_i)``, Theorem 1's coordinate),
-and returns a :class:`FitResult`.  Two methods:
+and returns a :class:`FitResult`.  Three methods:
 
-``"bfgs"`` (default)
+``"multistart"`` (default)
+    Starts (the Theorem 3 construction and random ones with self-inhibited neurons,
+    :func:`random_starts`; how many and how long: :func:`default_budget`) run as one
+    batch by a scaled trust-region SR1 method (:func:`batch_trust_region`) with periodic
+    finite-difference Hessians, pruned by successive halving (:func:`halving_schedule`)
+    to the 2 best, which run on to ``maxiter``.  The problem is strongly non-convex and its good minima lie far out
+    (fast neurons, saturated gains); on random target sets this finds lower costs than
+    20 BFGS runs of 3000 iterations in about 1/20 of their time
+    (``benchmarks/fit_quality.py``).
+``"bfgs"``
     Quasi-Newton from several random starts run as one batch (:func:`batch_bfgs`), the
     best one kept.
 ``"paper-gd"``
     The paper's procedure: plain gradient descent on ``(W, B, C, D_i)`` with the
     Theorem 2 gradient, ``D_i`` kept inside ``[sigmoid(-z_max), sigmoid(z_max)]``.
 
-Both backtrack so that every accepted iterate keeps every ``-I + D_i W`` Hurwitz (the
-objective is ``inf`` outside that set and a step that leaves it is shortened).
+All of them reject (or shorten) any step that leaves the set where every
+``-I + D_i W`` is Hurwitz (the objective is ``inf`` outside it), so every accepted
+iterate, and the result, has finite cost.
 """
 
 from __future__ import annotations
@@ -29,10 +39,11 @@ from .controller import NeuralController
 from .objective import MultiTaskObjective
 from .targets import Target, as_targets, to_statespace
 
-__all__ = ["fit", "FitResult", "batch_bfgs", "batch_gradient_descent", "random_starts",
-           "initial_point", "METHODS", "FORMAT_VERSION"]
+__all__ = ["fit", "FitResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
+           "fd_hessian", "random_starts", "structured_starts", "initial_point",
+           "default_budget", "halving_schedule", "METHODS", "FORMAT_VERSION"]
 
-METHODS = ("bfgs", "paper-gd")
+METHODS = ("multistart", "bfgs", "paper-gd")
 
 #: Version of the JSON format written by :meth:`FitResult.save`.
 FORMAT_VERSION = 1
@@ -197,20 +208,53 @@ def _jsonable(obj):
 # ---------------------------------------------------------------------------------------
 
 def random_starts(objective: MultiTaskObjective, count: int, rng: np.random.Generator,
-                  *, radius: float = 0.9):
+                  *, radius: float = 0.9, self_inhibition=None, z_scale: float = 1.0):
     """Random feasible starting vectors, shape (count, P).
 
-    ``W`` is Gaussian scaled to spectral norm ``radius < 1``: since every gain lies in
-    (0, 1), ``||D_i W|| < 1`` and every ``-I + D_i W`` is Hurwitz whatever the ``z_i``.
-    ``B`` and ``C`` have entries ``N(0, 1/N)``; ``z`` entries ``N(0, 1)``.
+    ``W = R - diag(a)`` with ``R`` Gaussian scaled to spectral norm ``radius < 1`` and
+    ``a = 0`` (default) or, with ``self_inhibition = (lo, hi)``, ``a`` log-uniform in
+    ``[lo, hi]``.  Every ``-I + D_i W = -(I + D_i diag(a)) + D_i R`` is then Hurwitz
+    whatever the ``z_i``: its symmetric part is below ``-(1 - radius) I`` because every
+    gain lies in (0, 1).  ``B`` and ``C`` have entries ``N(0, 1/N)``; ``z`` entries
+    ``N(0, z_scale^2)``, clipped to ``0.9 z_max``.
     """
+    if not 0 < radius < 1:
+        raise ValueError(f"radius must lie in (0, 1), got {radius!r}")
     N, m, p, M = objective.N, objective.m, objective.p, objective.M
     W = rng.standard_normal((count, N, N))
     W *= radius / np.linalg.norm(W, 2, axis=(1, 2))[:, None, None]
+    if self_inhibition is not None:
+        lo, hi = self_inhibition
+        a = np.exp(rng.uniform(np.log(lo), np.log(hi), (count, N)))
+        W -= a[:, :, None] * np.eye(N)
     B = rng.standard_normal((count, N, m)) / np.sqrt(N)
     C = rng.standard_normal((count, p, N)) / np.sqrt(N)
-    z = np.clip(rng.standard_normal((count, M, N)), -0.9 * objective.z_max, 0.9 * objective.z_max)
+    z = np.clip(z_scale * rng.standard_normal((count, M, N)),
+                -0.9 * objective.z_max, 0.9 * objective.z_max)
     return objective.pack(W, B, C, z)
+
+
+def structured_starts(objective: MultiTaskObjective) -> np.ndarray:
+    """Starts built from the targets, shape (k, P), k in {0, 1}.
+
+    The controller of the proof of Theorem 3 (:func:`mtcontrol.bounds.upper_bound`): the
+    balanced truncation of the parallel system of all targets, realized with every
+    ``D_i = 1/2`` -- one linearization for all tasks, whose cost is the bound's
+    construction cost.  Empty if :mod:`mtcontrol.bounds` is not available or the
+    construction is infeasible.
+    """
+    try:
+        from .bounds import upper_bound
+    except ImportError:  # pragma: no cover - the bounds module is optional here
+        return np.zeros((0, objective.n_params))
+    targets = [Target(t.A, t.B, t.C) for t in objective.targets]
+    try:
+        c = upper_bound(targets, objective.N).construction
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+        return np.zeros((0, objective.n_params))
+    x = objective.pack(c.W, c.B, c.C, np.clip(c.pre_activation, -0.9 * objective.z_max,
+                                               0.9 * objective.z_max))[None]
+    return x[np.isfinite(objective.evaluate(x)[0])]
 
 
 # ---------------------------------------------------------------------------------------
@@ -316,11 +360,14 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
             yy = np.einsum("kp,kp->k", y[first], y[first])
             H[first] = (sy[first] / yy)[:, None, None] * np.eye(P)
             scaled[first] = True
-        for k in np.flatnonzero(upd):
-            rho = 1.0 / sy[k]
-            Hy = H[k] @ y[k]
-            H[k] += (rho * rho * (y[k] @ Hy) + rho) * np.outer(s[k], s[k]) \
-                - rho * (np.outer(Hy, s[k]) + np.outer(s[k], Hy))
+        if upd.any():  # the BFGS inverse update, all runs at once
+            Hk, sk, yk = H[upd], s[upd], y[upd]
+            rho = 1.0 / sy[upd]
+            Hy = np.einsum("kpq,kq->kp", Hk, yk)
+            yHy = np.einsum("kp,kp->k", yk, Hy)
+            H[upd] = (Hk + ((rho * rho * yHy + rho)[:, None, None] * sk[:, :, None] * sk[:, None, :])
+                      - rho[:, None, None] * (Hy[:, :, None] * sk[:, None, :]
+                                              + sk[:, :, None] * Hy[:, None, :]))
         x, f, g = x_new, f_new, g_new
         nit[moved] += 1
         best_window.append(f.copy())
@@ -334,6 +381,214 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
             callback(it, f)
     return BatchResult(x, f, nit, converged, history)
 
+
+def fd_hessian(objective, x, g, *, rel=1e-6):
+    """Hessians at the points ``x`` (R, P) by forward differences of analytic gradients.
+
+    All ``R * P`` perturbed points go to ``objective.evaluate`` in one batch.  The step
+    in coordinate ``j`` is ``rel * (1 + |x_j|)``; a coordinate whose forward point is
+    infeasible (the point sits at the edge of the Hurwitz set) is differenced backwards.
+    The result is symmetrized.
+
+    Returns
+    -------
+    H : (R, P, P) ndarray
+    ok : (R,) bool ndarray
+        False where some column could be differenced neither way (its ``H`` is not valid).
+    """
+    x = np.asarray(x, dtype=float)
+    R, P = x.shape
+    h = rel * (1.0 + np.abs(x))
+    eye = np.eye(P)
+    cols = np.empty((R, P, P))
+    bad = np.ones((R, P), dtype=bool)
+    for sign in (1.0, -1.0):
+        r, j = np.nonzero(bad)
+        if r.size == 0:
+            break
+        hj = sign * h[r, j]
+        f_t, g_t = objective.evaluate(x[r] + hj[:, None] * eye[j])
+        fine = np.isfinite(f_t)
+        cols[r[fine], j[fine]] = (g_t[fine] - g[r[fine]]) / hj[fine, None]
+        bad[r[fine], j[fine]] = False
+    ok = ~bad.any(axis=1)
+    H = 0.5 * (cols + np.swapaxes(cols, 1, 2))
+    return H, ok
+
+
+def _trust_region_steps(ev, Q, gt, delta):
+    """Solve ``min g.p + p.H p / 2`` subject to ``|p| <= delta``, for each run.
+
+    Takes the eigendecomposition ``H = Q diag(ev) Q^T`` (``np.linalg.eigh``) and
+    ``gt = Q^T g``, so that several radii can be tried on one decomposition.  Exact
+    solution: the Newton
+    step if ``H`` is positive definite and the step fits, else ``p(s) = -(H + s I)^-1 g``
+    on the boundary, with ``s > max(0, -ev_min)`` found by the safeguarded Newton
+    iteration of More and Sorensen on ``1/delta - 1/|p(s)|``; in the "hard case" (``g``
+    nearly orthogonal to the lowest eigenvector) the lowest eigenvector is added to
+    reach the boundary.
+
+    Returns
+    -------
+    p : (R, P) ndarray
+    predicted : (R,) ndarray
+        The model decrease ``-(g.p + p.H p / 2) >= 0``.
+    """
+    scale = np.abs(ev).max(axis=1) + 1e-300
+    lo = np.maximum(0.0, -ev[:, 0]) + 1e-12 * scale
+    gq2 = gt * gt
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        newton = ev[:, 0] > 1e-12 * scale
+        newton &= np.sqrt(np.sum(gq2 / np.where(newton[:, None], ev, 1.0) ** 2, axis=1)) <= delta
+        sig = np.where(newton, 0.0, lo)
+        a, b = lo.copy(), np.sqrt(np.sum(gq2, axis=1)) / delta + scale
+        for _ in range(30):
+            inv = 1.0 / (ev + sig[:, None])
+            t = gq2 * inv * inv
+            norm2 = np.sum(t, axis=1)
+            norm = np.sqrt(norm2)
+            done = newton | (np.abs(norm - delta) <= 1e-3 * delta)
+            if done.all():
+                break
+            big = norm > delta
+            a = np.where(big, sig, a)
+            b = np.where(big, b, sig)
+            trial = sig + (norm - delta) * norm2 / (delta * np.sum(t * inv, axis=1))
+            trial = np.where(np.isfinite(trial) & (trial > a) & (trial < b), trial, 0.5 * (a + b))
+            sig = np.where(done, sig, trial)
+        pt = -gt / (ev + sig[:, None])
+    pt = np.where(np.isfinite(pt), pt, 0.0)
+    # Hard case: even at the smallest admissible shift the step is inside the region.
+    short = (~newton) & (ev[:, 0] < 0)
+    norm = np.linalg.norm(pt, axis=1)
+    hard = short & (norm < 0.999 * delta)
+    if hard.any():
+        pt[hard, 0] += np.sqrt(np.maximum(delta[hard] ** 2 - norm[hard] ** 2, 0.0))
+    p = np.einsum("rpq,rq->rp", Q, pt)
+    predicted = -(np.einsum("rq,rq->r", gt, pt) + 0.5 * np.einsum("rq,rq,rq->r", ev, pt, pt))
+    return p, predicted
+
+
+def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
+                       gtol=1e-10, ftol=1e-12, patience=100, prune=(), scaled=True,
+                       callback=None):
+    """Scaled trust-region quasi-Newton (SR1) method for a batch of starts in lock step.
+
+    The model Hessian of each run starts as a finite-difference Hessian
+    (:func:`fd_hessian`), is refreshed that way every ``hessian_every`` iterations (0:
+    never) and is updated by the symmetric rank-one formula in between, from every trial
+    point whose gradient is finite, accepted or not -- SR1 can represent the negative
+    curvature that this problem has almost everywhere, which BFGS cannot.  (Measured:
+    updating from accepted trials only, or reusing a decomposition for a second
+    iteration, costs an order of magnitude in final cost at equal iterations.)  Each
+    iteration solves the trust-region subproblem exactly (:func:`_trust_region_steps`).
+    The region is measured in the scaled variable ``p / (1 + |x|)``: the good minima lie
+    far out in parameter space (fast poles, saturated gains), and relative steps let a
+    run travel there in geometrically growing strides.  A trial point where some
+    ``-I + D_i W`` is not Hurwitz has ``inf`` cost and is rejected, so every accepted
+    iterate stays feasible.
+
+    A run stops when its gradient norm falls below ``gtol * (1 + |f|)``, when its trust
+    region has shrunk below ``1e-12`` (scaled), or when its cost has decreased by less
+    than a relative ``ftol`` per iteration over ``patience`` iterations.
+
+    Parameters
+    ----------
+    objective : object with ``evaluate(X) -> (costs, grads)``
+    x0 : (K, P) ndarray
+        Feasible starts.
+    maxiter : int
+    hessian_every : int
+        Iterations between finite-difference Hessians (each costs ``P`` gradients per run,
+        evaluated as one batch).
+    delta0 : float
+        Initial trust radius (scaled).
+    prune : sequence of (int, int)
+        Successive halving: ``(i, k)`` stops, after iteration ``i``, every run but the
+        ``k`` lowest-cost ones still running (pruned runs are not ``converged``).
+    scaled : bool
+        Measure the region in ``p / (1 + |x|)`` (default) or in plain ``p``.
+    callback : callable, optional
+        ``callback(iteration, costs)`` after each iteration.
+
+    Returns
+    -------
+    BatchResult
+    """
+    x = np.array(x0, dtype=float)
+    K, P = x.shape
+    prune = dict(prune)
+    f, g = objective.evaluate(x)
+    if not np.all(np.isfinite(f)):
+        bad = int(np.flatnonzero(~np.isfinite(f))[0])
+        raise ValueError(f"start {bad} is infeasible (some -I + D_i W is not Hurwitz)")
+    H, ok = fd_hessian(objective, x, g)
+    H[~ok] = np.eye(P)
+    delta = np.full(K, float(delta0))
+    active = np.ones(K, dtype=bool)
+    converged = np.zeros(K, dtype=bool)
+    nit = np.zeros(K, dtype=int)
+    since_hessian = np.zeros(K, dtype=int)
+    window = [f.copy()]
+    history = [float(np.min(f))]
+    for it in range(1, maxiter + 1):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        xa, ga, Ha = x[idx], g[idx], H[idx]
+        sc = 1.0 + np.abs(xa) if scaled else np.ones_like(xa)
+        ev, Q = np.linalg.eigh(Ha * sc[:, :, None] * sc[:, None, :])
+        gq = np.einsum("rpq,rp->rq", Q, ga * sc)
+        pt, predicted = _trust_region_steps(ev, Q, gq, delta[idx])
+        step = pt * sc
+        ft, gt = objective.evaluate(xa + step)
+        finite = np.isfinite(ft)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(finite & (predicted > 0), (f[idx] - ft) / predicted, -1.0)
+        norm = np.linalg.norm(pt, axis=1)
+        delta[idx] = np.where(rho < 0.25, 0.25 * norm,
+                              np.where((rho > 0.75) & (norm > 0.8 * delta[idx]),
+                                       2.0 * delta[idx], delta[idx]))
+        # SR1: H += r r^T / (r.s), r = y - H s, skipped where |r.s| is tiny.
+        y = np.where(finite[:, None], gt, ga) - ga
+        r = y - np.einsum("kpq,kq->kp", Ha, step)
+        den = np.einsum("kp,kp->k", r, step)
+        upd = finite & (np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1)
+                        * np.linalg.norm(step, axis=1))
+        Ha[upd] += r[upd, :, None] * r[upd, None, :] / den[upd, None, None]
+        H[idx] = Ha
+        accept = rho > 1e-4
+        acc = idx[accept]
+        x[acc] = xa[accept] + step[accept]
+        f[acc] = ft[accept]
+        g[acc] = gt[accept]
+        nit[acc] += 1
+        since_hessian[idx] += 1
+        if hessian_every:
+            due = idx[since_hessian[idx] >= hessian_every]
+            if due.size:
+                Hd, ok = fd_hessian(objective, x[due], g[due])
+                H[due[ok]] = Hd[ok]
+                since_hessian[due] = 0
+        gnorm = np.linalg.norm(g, axis=1)
+        done = active & ((gnorm <= gtol * (1 + np.abs(f))) | (delta < 1e-12))
+        converged |= done
+        active &= ~done
+        window.append(f.copy())
+        if len(window) > patience:
+            old = window.pop(0)
+            slow = active & ((old - f) <= ftol * patience * np.abs(f))
+            converged |= slow
+            active &= ~slow
+        if it in prune:
+            running = np.flatnonzero(active)
+            keep = running[np.argsort(f[running], kind="stable")[:prune[it]]]
+            active[:] = False
+            active[keep] = True
+        history.append(float(np.min(f)))
+        if callback is not None:
+            callback(it, f)
+    return BatchResult(x, f, nit, converged, history)
 
 def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-13,
                            patience=50, callback=None):
@@ -456,8 +711,49 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
     return objective.pack(W, B, C, np.clip(z, -lim, lim))
 
 
-def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=None,
-        z_max=20.0, init=None, plants=None, progress=False) -> FitResult:
+def default_budget(M: int, N: int) -> tuple[int, int]:
+    """Default ``(restarts, maxiter)`` of the ``"multistart"`` method.
+
+    =========  ==============================  ===========
+    ``N``      ``restarts``                    ``maxiter``
+    =========  ==============================  ===========
+    1, 2       32                              600
+    3, 4       8 (M <= 6), 12 (M <= 8), 16     600, 700
+    5, 6       4                               500
+    >= 7       4                               400
+    =========  ==============================  ===========
+
+    Small controllers have genuine local minima and cheap iterations, so many starts
+    pay; larger ones need long runs into far-out valleys (the final cost falls much
+    faster than linearly with the iterations of the surviving runs) while an iteration
+    costs ``O(P^3)`` per run (``P`` parameters), so few starts and long runs pay.  The
+    budgets were set so that a fit takes about 1/20 of the naive multistart's time
+    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS-fit.md``).
+    """
+    if N <= 2:
+        return 32, 600
+    if N <= 4:
+        if M <= 6:
+            return 8, 600
+        return (12 if M <= 8 else 16), 700
+    return 4, (500 if N <= 6 else 400)
+
+
+def halving_schedule(restarts: int, maxiter: int) -> list[tuple[int, int]]:
+    """Successive halving: after 20, 35, 50 and 70 % of ``maxiter`` the running starts are
+    cut to the best half, never below 2 (``(iteration, keep)`` pairs for
+    :func:`batch_trust_region`)."""
+    schedule, keep = [], restarts
+    for frac in (0.2, 0.35, 0.5, 0.7):
+        if keep <= 2:
+            break
+        keep = max(2, keep // 2)
+        schedule.append((max(1, int(frac * maxiter)), keep))
+    return schedule
+
+
+def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
+        weights=None, z_max=20.0, init=None, plants=None, progress=False) -> FitResult:
     """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
 
     Parameters
@@ -469,12 +765,14 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
         Controller order (number of neurons).
     seed : int
         Seed of the random starts; the result is deterministic for a given seed.
-    method : {"bfgs", "paper-gd"}
+    method : {"multistart", "bfgs", "paper-gd"}
         See the module docstring.
     maxiter : int, optional
-        Iterations per start (default 2000 for BFGS, 20000 for gradient descent).
-    restarts : int
-        Number of random starts (run as one batch); the best is kept.
+        Iterations of the longest-running start (default: :func:`default_budget` for
+        ``"multistart"``, 2000 for BFGS, 20000 for gradient descent).
+    restarts : int, optional
+        Number of starts, run as one batch (default: :func:`default_budget` for
+        ``"multistart"``, 8 otherwise); the best result is kept.
     weights : None, "relative" or (M,) array_like
         Task weights (:func:`mtcontrol.objective.resolve_weights`); ``None`` is the paper's.
     z_max : float
@@ -483,7 +781,8 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
         huge, which is bad for the nonlinear controller; 20 keeps ``D`` within 2e-9 of
         the open interval's ends.
     init : FitResult, mapping or list of them, optional
-        Extra starting points (see :func:`initial_point`), run beside the random ones.
+        Extra starting points (see :func:`initial_point`), run beside the random ones
+        (and never pruned before the random ones that do worse).
     plants : sequence of control.StateSpace, optional
         One plant per target: fit the closed loops instead of the controllers
         (:func:`mtcontrol.closed_loop.fit_closed_loop`).
@@ -496,23 +795,42 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
     """
     start_time = time.perf_counter()
     N = _check_positive_int("N", N)
-    restarts = _check_positive_int("restarts", restarts)
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if maxiter is None:
-        maxiter = 2000 if method == "bfgs" else 20000
-    maxiter = _check_positive_int("maxiter", maxiter)
+    if restarts is not None:
+        restarts = _check_positive_int("restarts", restarts)
+    if maxiter is not None:
+        maxiter = _check_positive_int("maxiter", maxiter)
     if plants is not None:
         from .closed_loop import fit_closed_loop
-        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
-                               restarts=restarts, weights=weights, z_max=z_max, init=init,
-                               progress=progress)
+        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter or 2000,
+                               restarts=restarts or 8, weights=weights, z_max=z_max,
+                               init=init, progress=progress)
     objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
+    if method == "multistart":
+        budget = default_budget(objective.M, N)
+        restarts = restarts or budget[0]
+        maxiter = maxiter or budget[1]
+    else:
+        restarts = restarts or 8
+        maxiter = maxiter or (2000 if method == "bfgs" else 20000)
     rng = np.random.default_rng(seed)
-    x0 = random_starts(objective, restarts, rng)
+    if method == "multistart":
+        # Starts with self-inhibition (fast neurons) and spread gains reach the deep
+        # minima far more often than small random ones (benchmarks/RESULTS-fit.md).
+        x0 = np.vstack([structured_starts(objective),
+                        random_starts(objective, restarts, rng, self_inhibition=(0.5, 50.0),
+                                      z_scale=3.0)])[:restarts]
+    else:
+        x0 = random_starts(objective, restarts, rng)
     if init is not None:
         inits = init if isinstance(init, (list, tuple)) else [init]
-        x0 = np.vstack([x0] + [initial_point(objective, i)[None] for i in inits])
+        extra = np.vstack([initial_point(objective, i)[None] for i in inits])
+        bad = np.flatnonzero(~np.isfinite(objective.evaluate(extra)[0]))
+        if bad.size:
+            raise ValueError(f"init {int(bad[0])}: some -I + D_i W is not Hurwitz, so its "
+                             "cost is infinite and it cannot start a fit")
+        x0 = np.vstack([x0, extra])
 
     bar = None
     callback = None
@@ -524,8 +842,15 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
             bar.update(1)
             bar.set_postfix(cost=f"{np.min(costs):.4g}")
 
+    info = {"restarts": restarts, "maxiter": maxiter}
     try:
-        if method == "bfgs":
+        if method == "multistart":
+            schedule = halving_schedule(len(x0), maxiter)
+            run = batch_trust_region(objective, x0, maxiter=maxiter, prune=schedule,
+                                     callback=callback)
+            info["schedule"] = schedule
+            x_best_all = run.x
+        elif method == "bfgs":
             run = batch_bfgs(objective, x0, maxiter=maxiter, callback=callback)
             x_best_all = run.x
         else:
@@ -537,10 +862,9 @@ def fit(targets, N, *, seed=0, method="bfgs", maxiter=None, restarts=8, weights=
         if bar is not None:
             bar.close()
     best = int(np.argmin(run.cost))
+    info["restart_costs"] = run.cost.tolist()
     return _result(objective, x_best_all[best], method, seed, bool(run.converged[best]),
-                   int(run.nit[best]), run.history, start_time,
-                   info={"restart_costs": run.cost.tolist(), "restarts": restarts,
-                         "maxiter": maxiter})
+                   int(run.nit[best]), run.history, start_time, info=info)
 
 
 def _result(objective, theta, method, seed, converged, nit, history, start_time, info=None):

@@ -44,6 +44,7 @@ __all__ = [
     "prepare_targets",
     "NotHurwitzError",
     "MultiTaskObjective",
+    "ProjectedObjective",
 ]
 
 #: Linearizations whose spectral abscissa is above ``-HURWITZ_MARGIN`` count as unstable.
@@ -222,18 +223,69 @@ def task_costs(W, B, C, D, targets) -> np.ndarray:
 # The objective in the optimizer's coordinates, batched over parameter sets.
 # ---------------------------------------------------------------------------------------
 
-#: Eigenvector matrices with a condition number above this fall back to SciPy's
-#: Schur-based solvers (Bartels-Stewart), which do not need diagonalizability.
+#: Eigenvector matrices whose Frobenius condition number ``||V||_F ||V^-1||_F`` exceeds
+#: this fall back to SciPy's Schur-based solvers (Bartels-Stewart), which do not need
+#: diagonalizability.  Errors of the eigenbasis solve grow like ``cond(V)^2 * eps``.
 EIG_COND_LIMIT = 1e5
+
+#: Relative tolerance of the consistency test on each task's H2 terms (see
+#: :meth:`MultiTaskObjective.evaluate`).
+CONSISTENCY_TOL = 1e-9
 
 
 def _eig_with_inverse(A):
-    """Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``."""
+    """Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``.
+
+    The condition number is the Frobenius one, ``||V||_F ||V^-1||_F`` (an upper bound
+    on the 2-norm one, and far cheaper than an SVD); it is ``inf`` where ``V`` is
+    numerically singular.
+    """
     lam, V = np.linalg.eig(A)
     with np.errstate(all="ignore"):
-        cond = np.linalg.cond(V)
-        Vinv = np.linalg.inv(np.where(np.isfinite(cond)[..., None, None] & (cond < 1e15)[..., None, None], V, np.eye(V.shape[-1])))
+        try:
+            Vinv = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            # Some V is exactly singular (a defective matrix): invert one at a time.
+            flat_V = V.reshape((-1,) + V.shape[-2:])
+            flat = np.empty_like(flat_V)
+            for j, Vj in enumerate(flat_V):
+                try:
+                    flat[j] = np.linalg.inv(Vj)
+                except np.linalg.LinAlgError:
+                    flat[j] = np.nan
+            Vinv = flat.reshape(V.shape)
+        # numpy's eigenvectors have unit norm, so ||V||_F^2 = N.
+        Vi = Vinv.view(float)
+        cond = np.sqrt(V.shape[-1] * np.einsum("...ij,...ij->...", Vi, Vi))
     return lam, V, Vinv, np.where(np.isfinite(cond), cond, np.inf)
+
+
+def _real_times(Z, R):
+    """``Z @ R`` for complex ``Z`` and real ``R``, with two real products."""
+    out = np.empty(np.broadcast_shapes(Z.shape[:-1], R.shape[:-2] + (1,)) + R.shape[-1:],
+                   dtype=complex)
+    out.real = Z.real @ R
+    out.imag = Z.imag @ R
+    return out
+
+
+def _real_part_times(Z1, Z2):
+    """``Re(Z1 @ Z2)`` with two real products."""
+    return Z1.real @ Z2.real - Z1.imag @ Z2.imag
+
+
+def _consistent(h2, S12, S22):
+    """Whether ``J = h2 - 2 S12 + S22`` is a trustworthy H2 error.
+
+    Exactly, ``S22 = ||Sigma^L||^2 >= 0`` and ``|S12| = |<Sigma^D, Sigma^L>| <=
+    sqrt(h2 S22)`` (Cauchy-Schwarz), so ``J >= (sqrt(S22) - sqrt(h2))^2 >= 0``.  Far
+    outside the region where the solves are accurate (huge or nearly marginal
+    linearizations) rounding breaks these relations, and an optimizer would happily
+    descend into such points; they are treated as infeasible instead.
+    """
+    scale = h2 + np.abs(S22) + 2.0 * np.abs(S12)
+    tol = CONSISTENCY_TOL * scale
+    return (S22 >= -tol) & (S12 * S12 <= h2 * np.maximum(S22, 0.0) + tol * scale)
 
 
 class MultiTaskObjective:
@@ -245,18 +297,32 @@ class MultiTaskObjective:
     ``D = sigmoid(z)`` -- Theorem 1's coordinate, in which every ``D`` in (0, 1)^N is
     reachable and ``x_eq = softplus(z)``, ``d = z - W x_eq`` follow in closed form.
     Bounding ``z`` keeps ``x_eq`` and the command offset ``C x_eq`` moderate; the
-    paper leaves ``D`` free, which corresponds to ``z_max = inf``.
+    paper leaves ``D`` free, which corresponds to ``z_max = inf``.  ``zeta`` is clipped
+    to ``|zeta| <= z_max artanh(1 - 1e-12)`` (where the gradient in ``zeta`` is already
+    about 1e-12), so that ``tanh`` never rounds to 1 and ``|z| < z_max`` holds strictly.
 
-    :meth:`evaluate` computes cost and gradient for a batch of vectors at once: each
-    Lyapunov and Sylvester block is solved in the eigenbases of ``A_i`` (once per
-    target) and of ``-I + D_i W`` (once per task and parameter set, shared by the P and
-    Q solves), vectorized over the batch.  Where an eigenvector matrix is
-    ill-conditioned (above ``EIG_COND_LIMIT``) that task falls back to the reference
-    solvers of :func:`cost_and_gradient`.
+    :meth:`evaluate` computes cost and gradient for a batch of vectors at once, for all
+    tasks together.  With ``-I + D_i W = V diag(lam) V^-1`` (one eigendecomposition per
+    task and parameter set, shared by the P and Q solves) and ``A_i = U diag(mu) U^-1``
+    (once per target), every Gramian block of Theorem 2 is diagonal-scaled in those
+    bases: with ``b = V^-1 B``, ``c = C V``, ``b_i = U^-1 B_i``, ``c_i = C_i U``::
+
+        X   = -(b b^T) / (lam_a + lam_b)          P22 = V X V^T
+        Y   = -(c^T c) / (lam_a + lam_b)          Q22 = V^-T Y V^-1
+        X12 = -(b_i b^T) / (mu_a + lam_b)         P12 = U X12 V^T
+        Y12 =  (c_i^T c) / (mu_a + lam_b)         Q12 = U^-T Y12 V^-1
+
+    so that, without forming any Gramian, ``J_i = h2_i - 2 sum(X12 * c_i^T c) +
+    sum(X * c^T c)``, ``G_i = Q12^T P12 + Q22 P22 = V^-T (Y12^T X12 + Y X) V^T``,
+    ``Q12^T B_i + Q22 B = V^-T (Y12^T b_i + Y b)`` and
+    ``C P22 - C_i P12 = (c X - c_i X12) V^T``.  Where an eigenvector matrix is
+    ill-conditioned (Frobenius condition above ``EIG_COND_LIMIT``) that task falls back
+    to the reference solvers of :func:`cost_and_gradient`.  Either way a task whose
+    terms fail the consistency test of :func:`_consistent` makes the cost ``inf``.
     """
 
     def __init__(self, targets, N, *, weights=None, z_max=20.0):
-        if int(N) != N or N < 1:
+        if isinstance(N, bool) or int(N) != N or N < 1:
             raise ValueError(f"N (the controller order) must be a positive integer, got {N!r}")
         if not (z_max > 0):
             raise ValueError(f"z_max must be positive (or inf), got {z_max!r}")
@@ -267,32 +333,51 @@ class MultiTaskObjective:
         self.p = self.targets[0].C.shape[0]
         self.weights = resolve_weights(weights, self.targets)
         self.z_max = float(z_max)
+        self._zeta_lim = self.z_max * np.arctanh(1 - 1e-12)
         N, m, p, M = self.N, self.m, self.p, self.M
         self._sizes = (N * N, N * m, p * N, M * N)
         self.n_params = sum(self._sizes)
         self._split = np.cumsum(self._sizes)[:-1]
-        # Target eigenbases, computed once.
-        self._modal = []
-        for t in self.targets:
+        self._groups, self._slow_tasks = self._modal_groups()
+        self._h2 = np.array([t.h2_squared for t in self.targets])
+
+    def _modal_groups(self):
+        """Targets with well-conditioned eigenbases, stacked by state size.
+
+        Returns a list of ``(tasks, mu, b_i, c_i)`` (tasks an index array) and the
+        indices of the targets that always take the reference path.
+        """
+        by_size, slow = {}, []
+        for i, t in enumerate(self.targets):
             mu, U, Uinv, cond = _eig_with_inverse(t.A)
-            ok = cond < EIG_COND_LIMIT
-            self._modal.append((mu, Uinv @ t.B, t.C @ U, U, Uinv) if ok else None)
+            if cond < EIG_COND_LIMIT:
+                by_size.setdefault(t.A.shape[0], []).append((i, mu, Uinv @ t.B, t.C @ U))
+            else:
+                slow.append(i)
+        groups = []
+        for items in by_size.values():
+            tasks = np.array([it[0] for it in items])
+            groups.append((tasks, np.stack([it[1] for it in items]),
+                           np.stack([it[2] for it in items]), np.stack([it[3] for it in items])))
+        return groups, np.array(slow, dtype=int)
 
     # -- coordinates -----------------------------------------------------------------
     def unpack(self, theta):
         """``theta`` (..., P) -> ``W`` (..., N, N), ``B``, ``C``, ``z`` (..., M, N)."""
         theta = np.asarray(theta, dtype=float)
         lead = theta.shape[:-1]
-        w, b, c, zeta = np.split(theta, self._split, axis=-1)
+        s1, s2, s3 = self._split
+        w, b, c, zeta = theta[..., :s1], theta[..., s1:s2], theta[..., s2:s3], theta[..., s3:]
         N, m, p, M = self.N, self.m, self.p, self.M
         return (w.reshape(lead + (N, N)), b.reshape(lead + (N, m)),
                 c.reshape(lead + (p, N)), self.pre_activation(zeta.reshape(lead + (M, N))))
 
     def pre_activation(self, zeta):
-        """``z = z_max tanh(zeta / z_max)``."""
+        """``z = z_max tanh(zeta / z_max)`` (``zeta`` clipped so that ``|z| < z_max``)."""
         if np.isinf(self.z_max):
             return np.array(zeta, dtype=float)
-        return self.z_max * np.tanh(np.asarray(zeta) / self.z_max)
+        zeta = np.clip(np.asarray(zeta, dtype=float), -self._zeta_lim, self._zeta_lim)
+        return self.z_max * np.tanh(zeta / self.z_max)
 
     def zeta_for(self, z):
         """Inverse of :meth:`pre_activation`; ``z`` is clipped just inside ``(-z_max, z_max)``."""
@@ -320,78 +405,225 @@ class MultiTaskObjective:
         Returns
         -------
         costs : (K,) ndarray
-            ``inf`` where some linearization is not Hurwitz (or the vector is not finite).
+            ``inf`` where some linearization is not Hurwitz, the vector is not finite,
+            or some task's terms are numerically inconsistent (see :func:`_consistent`).
         grads : (K, P) ndarray
             Gradient with respect to ``theta``; ``nan`` rows where the cost is ``inf``.
         task_costs : (K, M) ndarray, only with ``return_task_costs``
-            Unweighted per-task H2 errors.
+            Unweighted per-task H2 errors (``inf`` rows where the cost is ``inf``).
         """
         thetas = np.asarray(thetas, dtype=float)
         single = thetas.ndim == 1
         thetas = np.atleast_2d(thetas)
-        K, N = thetas.shape[0], self.N
-        W, B, C, z = self.unpack(thetas)
-        D = sigmoid(z)
-        A_L = -np.eye(N) + D[..., :, None] * W[:, None]          # (K, M, N, N)
-        finite = np.all(np.isfinite(thetas), axis=1)
-        A_L = np.where(finite[:, None, None, None], A_L, -np.eye(N))
-        lam, V, Vinv, cond = _eig_with_inverse(A_L)
-        feasible = finite & np.all(lam.real.max(axis=-1) < -HURWITZ_MARGIN, axis=1)
-        task = np.zeros((K, self.M))
-        G = np.zeros((K, self.M, N, N))
-        gB = np.zeros_like(B)
-        gC = np.zeros_like(C)
-        BBt = B @ np.swapaxes(B, -1, -2)
-        CtC = np.swapaxes(C, -1, -2) @ C
-        for i, t in enumerate(self.targets):
-            fast = feasible & (cond[:, i] < EIG_COND_LIMIT) & (self._modal[i] is not None)
-            if fast.any():
-                Ji, Gi, dBi, dCi = self._task_modal(i, lam[fast, i], V[fast, i], Vinv[fast, i],
-                                                    B[fast], C[fast], BBt[fast], CtC[fast])
-                task[fast, i], G[fast, i] = Ji, Gi
-                gB[fast] += 2.0 * self.weights[i] * dBi
-                gC[fast] += 2.0 * self.weights[i] * dCi
-            for k in np.flatnonzero(feasible & ~fast):
-                Ji, Gi, dBi, dCi = _task_terms(t, A_L[k, i], B[k], C[k])
-                task[k, i], G[k, i] = Ji, Gi
-                gB[k] += 2.0 * self.weights[i] * dBi
-                gC[k] += 2.0 * self.weights[i] * dCi
-        w = self.weights
-        costs = np.where(feasible, task @ w, np.inf)
-        gW = 2.0 * np.einsum("i,kih,kihl->khl", w, D, G)
-        gD = 2.0 * w[None, :, None] * np.einsum("kihl,khl->kih", G, W)
-        gz = gD * D * (1.0 - D)
-        if not np.isinf(self.z_max):
-            gz = gz * (1.0 - (z / self.z_max) ** 2)
-        grads = np.concatenate([gW.reshape(K, -1), gB.reshape(K, -1), gC.reshape(K, -1),
-                                gz.reshape(K, -1)], axis=1)
-        grads[~feasible] = np.nan
-        task[~feasible] = np.inf
+        if thetas.shape[-1] != self.n_params:
+            raise ValueError(f"parameter vectors must have length {self.n_params}, "
+                             f"got {thetas.shape[-1]}")
+        costs, grads, task, _ = self._evaluate(thetas)
         if single:
             costs, grads, task = costs[0], grads[0], task[0]
         if return_task_costs:
             return costs, grads, task
         return costs, grads
 
-    def _task_modal(self, i, lam, V, Vinv, B, C, BBt, CtC):
-        """One task's terms for a batch, in the eigenbases (see the module docstring)."""
-        mu, Ub, Cu, U, Uinv = self._modal[i]
+    def _evaluate(self, thetas, project=False):
+        """:meth:`evaluate` for a (K, P) batch; with ``project`` the ``C`` in ``thetas`` is
+        replaced by the optimal output matrix (:meth:`optimal_output`).  Also returns the
+        ``C`` used, (K, p, N)."""
+        K, N, M = thetas.shape[0], self.N, self.M
+        finite = np.all(np.isfinite(thetas), axis=1)
+        if not finite.all():
+            thetas = np.where(finite[:, None], thetas, 0.0)
+        W, B, C, z = self.unpack(thetas)
+        D = sigmoid(z)
+        A_L = D[..., :, None] * W[:, None]                         # (K, M, N, N)
+        A_L -= np.eye(N)
+        lam, V, Vinv, cond = _eig_with_inverse(A_L)
+        feasible = finite & np.all(lam.real.max(axis=-1) < -HURWITZ_MARGIN, axis=1)
+        slow = cond >= EIG_COND_LIMIT
+        slow[:, self._slow_tasks] = True
+        if project:
+            C = self._optimal_output(feasible, slow, lam, V, Vinv, A_L, B)
+        S12, S22, G, dB, dC = self._all_terms(feasible, lam, V, Vinv, B, C)
+        for k, i in zip(*np.nonzero(slow & feasible[:, None])):
+            S12[k, i], S22[k, i], G[k, i], dB[k, i], dC[k, i] = \
+                self._reference_terms(i, A_L[k, i], B[k], C[k])
+        feasible &= np.all(_consistent(self._h2, S12, S22), axis=1)
+        task = np.where(feasible[:, None], self._h2 - 2.0 * S12 + S22, np.inf)
+        costs = np.where(feasible, np.where(feasible[:, None], task, 0.0) @ self.weights,
+                         np.inf)
+        wG = G * (2.0 * self.weights)[:, None, None]
+        gW = np.sum(D[..., None] * wG, axis=1)
+        gz = np.sum(wG * W[:, None], axis=-1) * (D * (1.0 - D))
+        if not np.isinf(self.z_max):
+            gz *= 1.0 - (z / self.z_max) ** 2
+        gB = np.einsum("kimn,i->kmn", dB, 2.0 * self.weights)
+        gC = np.einsum("kimn,i->kmn", dC, 2.0 * self.weights)
+        grads = np.concatenate([gW.reshape(K, -1), gB.reshape(K, -1), gC.reshape(K, -1),
+                                gz.reshape(K, -1)], axis=1)
+        grads[~feasible] = np.nan
+        return costs, grads, task, C
+
+    def _optimal_output(self, feasible, slow, lam, V, Vinv, A_L, B):
+        """The output matrix minimizing the cost for the given ``W``, ``B``, ``D``.
+
+        The cost is quadratic in ``C``: ``dJ/dC = 2 sum_i w_i (C P22_i - C_i P12_i) = 0``
+        gives ``C = (sum_i w_i C_i P12_i)(sum_i w_i P22_i)^-1``, with the Gramian blocks
+        formed in the eigenbases (``P22 = V X V^T``, ``C_i P12 = c_i X12 V^T``).
+        """
+        K, M, N = lam.shape
+        w = self.weights
+        sum_P22 = np.zeros((K, N, N))
+        sum_CP12 = np.zeros((K, self.p, N))
+        rows = np.flatnonzero(feasible)
+        with np.errstate(all="ignore"):
+            for tasks, mu, b_i, c_i in self._groups:
+                sel = np.ix_(rows, tasks)
+                Vs, lams = V[sel], lam[sel]
+                b = _real_times(Vinv[sel], B[rows][:, None])
+                bT = np.swapaxes(b, -1, -2)
+                VT = np.swapaxes(Vs, -1, -2)
+                X = (b @ bT) / -(lams[..., :, None] + lams[..., None, :])
+                X12 = (b_i[None] @ bT) / -(mu[None, :, :, None] + lams[..., None, :])
+                P22 = _real_part_times(Vs @ X, VT)
+                CP12 = _real_part_times(c_i[None] @ X12, VT)
+                ok = ~slow[sel]
+                sum_P22[rows] += np.einsum("g,kg,kgab->kab", w[tasks], ok, P22)
+                sum_CP12[rows] += np.einsum("g,kg,kgab->kab", w[tasks], ok, CP12)
+        for k, i in zip(*np.nonzero(slow & feasible[:, None])):
+            t = self.targets[i]
+            P12 = scipy.linalg.solve_sylvester(t.A, A_L[k, i].T, -t.B @ B[k].T)
+            P22 = scipy.linalg.solve_continuous_lyapunov(A_L[k, i], -B[k] @ B[k].T)
+            sum_P22[k] += w[i] * P22
+            sum_CP12[k] += w[i] * t.C @ P12
+        sum_P22[~feasible] = np.eye(N)
+        sum_P22 = 0.5 * (sum_P22 + np.swapaxes(sum_P22, -1, -2))
+        rhs = np.swapaxes(sum_CP12, -1, -2)
+        try:
+            C = np.linalg.solve(sum_P22, rhs)
+        except np.linalg.LinAlgError:
+            C = np.stack([np.linalg.lstsq(a, r, rcond=None)[0] for a, r in zip(sum_P22, rhs)])
+        return np.swapaxes(C, -1, -2)
+
+    def _all_terms(self, feasible, lam, V, Vinv, B, C):
+        """``S12``, ``S22`` (K, M) and ``G``, ``dB``, ``dC`` of every task, by groups.
+
+        Rows that are not feasible are left at zero; so are the tasks of
+        ``_slow_tasks``, which :meth:`evaluate` fills in with the reference solvers.
+        """
+        K, M, N = lam.shape
+        rows = np.flatnonzero(feasible)
+        with np.errstate(all="ignore"):
+            if rows.size == K and len(self._groups) == 1 and self._groups[0][0].size == M:
+                # The common case: one group with every task, every row: no copies.
+                return self._group_terms(self._groups[0], lam, V, Vinv, B, C)
+            S12, S22 = np.zeros((K, M)), np.zeros((K, M))
+            G = np.zeros((K, M, N, N))
+            dB = np.zeros((K, M) + B.shape[1:])
+            dC = np.zeros((K, M) + C.shape[1:])
+            for group in self._groups:
+                sel = np.ix_(rows, group[0])
+                out = self._group_terms(group, lam[sel], V[sel], Vinv[sel], B[rows], C[rows])
+                for arr, val in zip((S12, S22, G, dB, dC), out):
+                    arr[sel] = val
+        return S12, S22, G, dB, dC
+
+    @staticmethod
+    def _group_terms(group, lam, V, Vinv, B, C):
+        """Terms of a group of same-size tasks for a batch, in the eigenbases.
+
+        ``lam`` (K, G, N), ``V``, ``Vinv`` (K, G, N, N), ``B`` (K, N, m), ``C`` (K, p, N).
+        Returns ``S12 = tr(C_i P12 C^T)``, ``S22 = tr(C P22 C^T)`` (K, G) and ``G``,
+        ``dB = Q12^T B_i + Q22 B``, ``dC = C P22 - C_i P12`` (see the class docstring).
+        """
+        _, mu, b_i, c_i = group
+        # Products with a real factor are done in real arithmetic (much faster for stacks
+        # of tiny matrices than complex products).
+        b = _real_times(Vinv, B[:, None])                         # (K, G, N, m)
+        c = np.swapaxes(_real_times(np.swapaxes(V, -1, -2), np.swapaxes(C, -1, -2)[:, None]),
+                        -1, -2)                                   # (K, G, p, N)
+        bT = np.swapaxes(b, -1, -2)
+        cTc = np.swapaxes(c, -1, -2) @ c                          # (K, G, N, N)
+        inv_sum = 1.0 / (lam[..., :, None] + lam[..., None, :])
+        inv_mix = 1.0 / (mu[None, :, :, None] + lam[..., None, :])  # (K, G, n, N)
+        X = (b @ bT) * -inv_sum
+        Y = cTc * -inv_sum
+        X12 = (b_i[None] @ bT) * -inv_mix
+        ciTc = np.swapaxes(c_i, -1, -2)[None] @ c                 # (K, G, n, N)
+        Y12T = np.swapaxes(ciTc * inv_mix, -1, -2)
+        S12 = np.sum((X12 * ciTc).real, axis=(-2, -1))
+        S22 = np.sum((X * cTc).real, axis=(-2, -1))
+        # One product gives [[Ghat, dBhat], [dChat, *]] (class docstring):
+        #   [[Y12^T, Y], [-c_i, c]] @ [[X12, b_i], [X, b]].
+        N = V.shape[-1]
+        lead = X.shape[:-2]
+        left_f = np.concatenate(
+            [np.concatenate([Y12T, Y], axis=-1),
+             np.concatenate([np.broadcast_to(-c_i, lead + c_i.shape[-2:]), c], axis=-1)],
+            axis=-2)
+        right_f = np.concatenate(
+            [np.concatenate([X12, np.broadcast_to(b_i, lead + b_i.shape[-2:])], axis=-1),
+             np.concatenate([X, b], axis=-1)], axis=-2)
+        prod = left_f @ right_f
+        # G and dB share the left factor V^-T, dC and G the right factor V^T.
+        right = prod[..., :N] @ np.swapaxes(V, -1, -2)
+        left = np.concatenate([right[..., :N, :], prod[..., :N, N:]], axis=-1)
+        left = _real_part_times(np.swapaxes(Vinv, -1, -2), left)
+        return S12, S22, left[..., :N], left[..., N:], right[..., N:, :].real
+
+    def _reference_terms(self, i, A_L, B, C):
+        """One task's terms with SciPy's Schur-based solvers (the fallback)."""
         t = self.targets[i]
-        VB = Vinv @ B                                             # V^-1 B      (K, N, m)
-        CV = C @ V                                                # C V         (K, p, N)
-        lam_sum = lam[:, :, None] + lam[:, None, :]               # lam_a + lam_b
-        mix = mu[None, :, None] + lam[:, None, :]                 # mu_a + lam_b
-        # P22 = V X V^T,  X = -(V^-1 B)(V^-1 B)^T / (lam_a + lam_b)
-        P22 = (V @ (-(VB @ np.swapaxes(VB, -1, -2)) / lam_sum) @ np.swapaxes(V, -1, -2)).real
-        # Q22 = V^-T Y V^-1,  Y = -(C V)^T (C V) / (lam_a + lam_b)
-        Q22 = (np.swapaxes(Vinv, -1, -2) @ (-(np.swapaxes(CV, -1, -2) @ CV) / lam_sum) @ Vinv).real
-        # P12 = U X V^T,  X = -(U^-1 B_i)(V^-1 B)^T / (mu_a + lam_b)
-        P12 = (U @ (-(Ub @ np.swapaxes(VB, -1, -2)) / mix) @ np.swapaxes(V, -1, -2)).real
-        # Q12 = U^-T Y V^-1,  Y = (C_i U)^T (C V) / (mu_a + lam_b)
-        Q12 = (Uinv.T @ ((Cu.T @ CV) / mix) @ Vinv).real
-        J = t.h2_squared - 2.0 * np.einsum("pn,knq,kpq->k", t.C, P12, C) \
-            + np.einsum("kpn,knq,kpq->k", C, P22, C)
-        G = np.swapaxes(Q12, -1, -2) @ P12 + Q22 @ P22
-        dB = np.swapaxes(Q12, -1, -2) @ t.B + Q22 @ B
-        dC = C @ P22 - t.C @ P12
-        return J, G, dB, dC
+        P12 = scipy.linalg.solve_sylvester(t.A, A_L.T, -t.B @ B.T)
+        Q12 = scipy.linalg.solve_sylvester(t.A.T, A_L, t.C.T @ C)
+        P22 = scipy.linalg.solve_continuous_lyapunov(A_L, -B @ B.T)
+        Q22 = scipy.linalg.solve_continuous_lyapunov(A_L.T, -C.T @ C)
+        return (np.sum((t.C @ P12) * C), np.sum((C @ P22) * C), Q12.T @ P12 + Q22 @ P22,
+                Q12.T @ t.B + Q22 @ B, C @ P22 - t.C @ P12)
+
+
+class ProjectedObjective:
+    """The cost with ``C`` eliminated: ``J(W, B, z) = min_C J(W, B, C, z)``.
+
+    The multi-task cost is a quadratic function of the output matrix ``C`` (for fixed
+    ``W``, ``B`` and gains), minimized in closed form
+    (:meth:`MultiTaskObjective._optimal_output`) -- the variable projection of separable
+    least squares.  By the envelope theorem the gradient of the reduced cost is the
+    gradient of the full cost in ``(W, B, zeta)`` at the optimal ``C``.  Parameter
+    vectors are those of ``objective`` without the ``C`` block; :meth:`expand` returns
+    the full vector.
+    """
+
+    def __init__(self, objective: MultiTaskObjective):
+        self.objective = objective
+        o = objective
+        start = o.N * o.N + o.N * o.m
+        self._c = slice(start, start + o.p * o.N)
+        keep = np.ones(o.n_params, dtype=bool)
+        keep[self._c] = False
+        self._keep = np.flatnonzero(keep)
+        self.n_params = self._keep.size
+
+    def _full(self, thetas):
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        full = np.zeros((thetas.shape[0], self.objective.n_params))
+        full[:, self._keep] = thetas
+        return full
+
+    def reduce(self, thetas):
+        """Drop the ``C`` block of full parameter vectors."""
+        return np.asarray(thetas, dtype=float)[..., self._keep]
+
+    def expand(self, thetas):
+        """Full parameter vectors with the optimal ``C``."""
+        single = np.ndim(thetas) == 1
+        full = self._full(thetas)
+        C = self.objective._evaluate(full, project=True)[3]
+        full[:, self._c] = C.reshape(full.shape[0], -1)
+        return full[0] if single else full
+
+    def evaluate(self, thetas):
+        """Reduced costs (K,) and gradients (K, P - p N)."""
+        single = np.ndim(thetas) == 1
+        costs, grads, _, _ = self.objective._evaluate(self._full(thetas), project=True)
+        grads = grads[:, self._keep]
+        return (costs[0], grads[0]) if single else (costs, grads)

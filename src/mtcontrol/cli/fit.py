@@ -24,12 +24,17 @@ def register(sub) -> None:
     p.add_argument("--order", "-N", type=int, required=True, metavar="N",
                    help="controller order N (number of neurons)")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimizer's random starts")
-    p.add_argument("--method", choices=METHODS, default="bfgs",
-                   help="bfgs: batched quasi-Newton multistart; paper-gd: the paper's "
+    p.add_argument("--method", choices=METHODS, default="multistart",
+                   help="multistart: batched scaled trust-region SR1 from many starts, "
+                        "pruned by successive halving (the default, near-best minima); "
+                        "bfgs: batched quasi-Newton multistart; paper-gd: the paper's "
                         "plain gradient descent")
-    p.add_argument("--restarts", type=int, default=8, help="number of random starts")
+    p.add_argument("--restarts", type=int, default=None,
+                   help="number of starts (default: 4-32 for multistart, depending on "
+                        "M and N; 8 otherwise)")
     p.add_argument("--maxiter", type=int, default=None,
-                   help="iterations per start (default: 2000 bfgs, 20000 paper-gd)")
+                   help="iterations of the longest-running start (default: 400-800 for "
+                        "multistart, depending on M and N; 2000 bfgs, 20000 paper-gd)")
     p.add_argument("--weights", choices=["none", "relative"], default="none",
                    help="task weights: none (the paper's objective) or relative "
                         "(w_i = 1/||Sigma_i^D||^2)")

@@ -1,0 +1,267 @@
+"""Adapting a fitted controller to a new task by its bias alone.
+
+The point of the paper's architecture is that the connectivity ``W`` and the input and
+output matrices ``B``, ``C`` are shared by every task and only the bias ``d`` changes.
+:func:`adapt` takes a fitted controller and a target that was not in its training set
+and fits only that task's pre-activation ``z`` (``N`` numbers; Theorem 1 turns it into
+the gains ``D = sigmoid(z)``, the equilibrium ``x_eq = softplus(z)`` and the bias
+``d = z - W x_eq``), minimizing ``||Sigma^D - (-I + D W, B, C)||_H2^2``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .activation import sigmoid, softplus
+from .controller import NeuralController
+from .fit import FitResult, _check_positive_int, batch_trust_region, halving_schedule
+from .objective import MultiTaskObjective
+from .targets import Target, as_target, h2_norm_squared
+
+__all__ = ["adapt", "AdaptResult", "BiasObjective"]
+
+#: Version of the JSON format written by :meth:`AdaptResult.save`.
+ADAPT_FORMAT_VERSION = 1
+
+
+class BiasObjective:
+    """The H2 error of one target as a function of the pre-activation only.
+
+    ``W``, ``B``, ``C`` are held fixed; parameter vectors are ``zeta`` (N,) with
+    ``z = z_max tanh(zeta / z_max)`` as in :class:`~mtcontrol.objective.MultiTaskObjective`,
+    whose batched :meth:`evaluate` does the work.  ``evaluate(X)`` returns the costs (K,)
+    and gradients (K, N), ``inf`` where ``-I + D W`` is not Hurwitz.
+    """
+
+    def __init__(self, controller: NeuralController, target, *, z_max=20.0):
+        self.controller = controller
+        self.objective = MultiTaskObjective([target], controller.N, z_max=z_max)
+        o = self.objective
+        self._fixed = np.concatenate([controller.W.ravel(), controller.B.ravel(),
+                                      controller.C.ravel()])
+        self._z = slice(self._fixed.size, o.n_params)
+        self.n_params = controller.N
+
+    def full(self, zetas):
+        zetas = np.atleast_2d(np.asarray(zetas, dtype=float))
+        return np.hstack([np.broadcast_to(self._fixed, (zetas.shape[0], self._fixed.size)),
+                          zetas])
+
+    def evaluate(self, zetas):
+        costs, grads = self.objective.evaluate(self.full(zetas))
+        return costs, grads[:, self._z]
+
+
+@dataclass
+class AdaptResult:
+    """The outcome of :func:`adapt`.
+
+    Attributes
+    ----------
+    controller : NeuralController
+        The controller that was adapted -- the very object of the input result: ``W``,
+        ``B`` and ``C`` are not touched.
+    target : Target
+        The new task.
+    pre_activation : (N,) ndarray
+        The fitted ``z``; ``D = sigmoid(z)``, ``x_eq = softplus(z)``, ``bias = z - W x_eq``.
+    h2_error : float
+        ``||Sigma^D - Sigma^L||_H2^2`` at the fitted bias.
+    trivial : float
+        ``||Sigma^D||_H2^2``, the error of a zero controller.  The fixed ``C`` does not
+        allow a zero output, so beating it is not automatic.
+    success : bool
+        Whether the error is below ``trivial``.
+    """
+
+    controller: NeuralController
+    target: Target
+    pre_activation: np.ndarray
+    h2_error: float
+    trivial: float
+    z_max: float
+    success: bool
+    message: str
+    nit: int
+    seconds: float
+    info: dict = field(default_factory=dict)
+
+    @property
+    def N(self) -> int:
+        return self.controller.N
+
+    @property
+    def D(self) -> np.ndarray:
+        return sigmoid(self.pre_activation)
+
+    @property
+    def x_eq(self) -> np.ndarray:
+        return softplus(self.pre_activation)
+
+    @property
+    def bias(self) -> np.ndarray:
+        return self.controller.bias_for_pre_activation(self.pre_activation)[0]
+
+    @property
+    def relative_error(self) -> float:
+        return self.h2_error / self.trivial if self.trivial > 0 else math.inf
+
+    def __repr__(self) -> str:
+        return (f"AdaptResult(h2_error={self.h2_error:.6g}, trivial={self.trivial:.6g}, "
+                f"N={self.N}, success={self.success})")
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (format ``mtcontrol.AdaptResult``, version 1)."""
+        t = self.target
+        return {
+            "format": "mtcontrol.AdaptResult", "version": ADAPT_FORMAT_VERSION,
+            "h2_error": float(self.h2_error), "trivial": float(self.trivial),
+            "pre_activation": self.pre_activation.tolist(), "D": self.D.tolist(),
+            "bias": self.bias.tolist(), "x_eq": self.x_eq.tolist(),
+            "target": {"A": t.A.tolist(), "B": t.B.tolist(), "C": t.C.tolist()},
+            "W": self.controller.W.tolist(), "B": self.controller.B.tolist(),
+            "C": self.controller.C.tolist(),
+            "z_max": None if math.isinf(self.z_max) else float(self.z_max),
+            "success": bool(self.success), "message": self.message, "nit": int(self.nit),
+            "seconds": float(self.seconds),
+            "info": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                     for k, v in self.info.items()},
+        }
+
+    def save(self, path) -> Path:
+        """Write :meth:`to_dict` as JSON (parents created)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=1))
+        return path
+
+
+def _starts(problem: BiasObjective, train_z, restarts, rng, pool=512):
+    """Feasible starting ``zeta`` vectors, best first (at most ``restarts``).
+
+    A pool -- the training tasks' pre-activations (a new task often resembles an old
+    one), the nearly "off" state ``z = -0.9 z_max`` (``-I + D W`` close to ``-I``,
+    Hurwitz), ``pool`` random points (half ``N(0, 3^2)``, half uniform in
+    ``[-0.9, 0.9] z_max``: good biases often saturate some gains) and, for ``N <= 3``, a
+    regular grid on that box -- is screened in one batched evaluation; the best feasible
+    point and then, greedily, the best ones more than ``0.18 z_max`` (max-norm) from
+    every point already chosen are kept, up to ``restarts``.
+    """
+    N, zm = problem.n_params, 0.9 * min(problem.objective.z_max, 30.0)
+    half = pool // 2
+    cand = [np.asarray(train_z, dtype=float).reshape(-1, N), np.full((1, N), -zm),
+            3.0 * rng.standard_normal((half, N)), rng.uniform(-zm, zm, (pool - half, N))]
+    if N <= 3:
+        axis = np.linspace(-zm, zm, {1: 101, 2: 41, 3: 17}[N])
+        cand.append(np.stack(np.meshgrid(*([axis] * N), indexing="ij"), -1).reshape(-1, N))
+    Z = np.clip(np.vstack(cand), -zm, zm)
+    X = problem.objective.zeta_for(Z)
+    costs, _ = problem.evaluate(X)
+    ok = np.flatnonzero(np.isfinite(costs))
+    order = ok[np.argsort(costs[ok], kind="stable")]
+    # Greedy diverse selection: the best point, then the best point farther than
+    # ``radius`` (in z) from every point chosen so far, ... -- the lowest points of a pool
+    # tend to crowd into one basin.
+    radius = 0.2 * zm
+    chosen = []
+    for k in order:
+        if all(np.max(np.abs(Z[k] - Z[j])) > radius for j in chosen):
+            chosen.append(k)
+            if len(chosen) == restarts:
+                break
+    return X[chosen], int(ok.size), int(len(Z))
+
+
+def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
+          progress=False) -> AdaptResult:
+    """Fit only the bias of a new task, keeping the controller's ``W``, ``B``, ``C``.
+
+    Parameters
+    ----------
+    result : FitResult or NeuralController
+        A fitted controller (a :class:`~mtcontrol.fit.FitResult` also supplies the
+        training tasks' pre-activations as starts and its ``z_max``).
+    new_target : control.StateSpace, scipy.signal.StateSpace or (A, B, C)
+        The new task: stable, strictly proper, with the controller's input and output
+        sizes.
+    restarts : int
+        Local runs (trust-region, :func:`mtcontrol.fit.batch_trust_region`, pruned by
+        successive halving to 4) from diverse low points of a screened pool (training
+        ``z``'s, random draws and, for ``N <= 3``, a grid).
+    seed : int
+        Seed of the random part of the pool; the result is deterministic for a seed.
+    maxiter : int
+        Iterations per run.
+    z_max : float, optional
+        Bound on ``|z|`` (default: the result's, or 20).
+
+    Returns
+    -------
+    AdaptResult
+        ``controller`` is the input's controller object, unchanged.
+
+    Raises
+    ------
+    ValueError
+        If the target is invalid or its input/output sizes differ from the controller's.
+    """
+    start = time.perf_counter()
+    if isinstance(result, FitResult):
+        controller, train_z = result.controller, result.pre_activation
+        z_max = result.z_max if z_max is None else z_max
+    elif isinstance(result, NeuralController):
+        controller, train_z = result, np.zeros((0, result.N))
+    else:
+        raise ValueError(f"result must be a FitResult or a NeuralController, "
+                         f"got {type(result).__name__}")
+    z_max = 20.0 if z_max is None else float(z_max)
+    target = as_target(new_target, "new target")
+    if (target.m, target.p) != (controller.m, controller.p):
+        raise ValueError(f"new target has {target.m} inputs and {target.p} outputs, but the "
+                         f"controller has {controller.m} inputs and {controller.p} outputs")
+    restarts = _check_positive_int("restarts", restarts)
+    maxiter = _check_positive_int("maxiter", maxiter)
+    problem = BiasObjective(controller, target, z_max=z_max)
+    rng = np.random.default_rng(seed)
+    x0, feasible, pooled = _starts(problem, train_z, restarts, rng)
+    trivial = h2_norm_squared(target)
+    info = {"pool": pooled, "feasible_pool": feasible}
+    if x0.shape[0] == 0:
+        return AdaptResult(controller, target, np.full(controller.N, np.nan), math.inf,
+                           trivial, z_max, False,
+                           "no pre-activation tried makes -I + D W Hurwitz", 0,
+                           time.perf_counter() - start, info)
+    bar = callback = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=maxiter, desc="adapt", unit="it", leave=False)
+
+        def callback(it, costs):
+            bar.update(1)
+    try:
+        # Plain (unscaled) regions: z is a bounded coordinate, and good biases can sit in
+        # narrow slivers of the Hurwitz set where relative steps keep failing.
+        # Many diverse starts, pruned by successive halving: the lowest pool points are
+        # often on a wide plateau, while the best basin starts higher.
+        run = batch_trust_region(problem, x0, maxiter=maxiter, scaled=False,
+                                 prune=halving_schedule(len(x0), maxiter), callback=callback)
+    finally:
+        if bar is not None:
+            bar.close()
+    best = int(np.argmin(run.cost))
+    z = problem.objective.pre_activation(run.x[best])
+    error = float(run.cost[best])
+    info["run_errors"] = run.cost.tolist()
+    success = error < trivial
+    message = (f"H2 error {error:.6g} is {error / trivial:.3g} of the trivial value "
+               f"{trivial:.6g}" if trivial > 0 else f"H2 error {error:.6g}")
+    if not success:
+        message += ": no bias found that beats a zero controller with this W, B, C"
+    return AdaptResult(controller, target, z, error, trivial, z_max, success, message,
+                       int(run.nit[best]), time.perf_counter() - start, info)

@@ -1,0 +1,100 @@
+"""``mtcontrol adapt``: fit only the bias of a new task, with ``W``, ``B``, ``C`` fixed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+from ..adapt import adapt
+from ..fit import METHODS, FitResult, fit
+from ..targets import as_targets
+from .common import format_table
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "adapt", help="adapt a fitted controller to a new task by its bias alone",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description=(
+            "Keep W, B, C of a fitted controller and fit only the new task's bias d "
+            "(through its pre-activation z, N numbers). Prints the adapted H2 error, the "
+            "trivial value ||Sigma^D||^2 and, for comparison, the error the same target "
+            "gets when it is trained jointly with the controller's tasks (a new fit of "
+            "all M + 1 targets with the same N and seed): the price of a fixed W."),
+    )
+    p.add_argument("result", metavar="RESULT.json",
+                   help="a FitResult written by 'mtcontrol fit --out'")
+    p.add_argument("target", metavar="TARGET.json",
+                   help='the new target: one {"A": [[..]], "B": [[..]], "C": [[..]]} object '
+                        "or a one-element list of them")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bias search")
+    p.add_argument("--restarts", type=int, default=64, help="starts of the bias search")
+    p.add_argument("--no-joint", action="store_true",
+                   help="skip the joint fit (it costs a full fit of M + 1 targets)")
+    p.add_argument("--out", metavar="ADAPT.json",
+                   help="write the result (mtcontrol.AdaptResult, version 1) here")
+    p.set_defaults(func=run)
+
+
+def read_target(path):
+    """The single target of ``TARGET.json`` (an object or a one-element list)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read target file {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"target file {path} is not valid JSON: {exc}") from None
+    if isinstance(data, dict) and "targets" in data:
+        data = data["targets"]
+    if isinstance(data, dict):
+        data = [data]
+    if not isinstance(data, list) or len(data) != 1 or not isinstance(data[0], dict):
+        raise ValueError(f"target file {path}: expected one {{A, B, C}} object or a "
+                         f"one-element list of them")
+    try:
+        return as_targets(data)[0]
+    except ValueError as exc:
+        raise ValueError(f"target file {path}: {exc}") from None
+
+
+def run(args) -> int:
+    result = FitResult.load(args.result)
+    target = read_target(args.target)
+    adapted = adapt(result, target, restarts=args.restarts, seed=args.seed)
+    joint = None
+    if not args.no_joint:
+        method = result.method if result.method in METHODS else "multistart"
+        joint_fit = fit(list(result.targets) + [target], result.N,
+                        seed=result.seed if result.seed is not None else 0, method=method,
+                        z_max=result.z_max)
+        joint = float(joint_fit.task_costs[-1])
+    print(report(adapted, joint))
+    if args.out:
+        print(f"saved {adapted.save(args.out)}")
+    return 0
+
+
+def report(adapted, joint=None) -> str:
+    """The text printed by ``mtcontrol adapt``."""
+    trivial = adapted.trivial
+
+    def rel(e):
+        return float(e / trivial) if trivial > 0 else float("inf")
+
+    rows = [["adapted bias (W, B, C fixed)", float(adapted.h2_error), rel(adapted.h2_error)],
+            ["trivial (zero controller)", float(trivial), 1.0]]
+    if joint is not None:
+        rows.append(["trained jointly (new fit, M + 1 tasks)", joint, rel(joint)])
+    text = format_table(["new task", "H2 error^2", "relative"], rows)
+    neurons = format_table(["neuron", "z", "D", "bias d", "x_eq"],
+                           [[h, float(z), float(D), float(d), float(x)] for h, (z, D, d, x)
+                            in enumerate(zip(adapted.pre_activation, adapted.D, adapted.bias,
+                                             adapted.x_eq))])
+    lines = [text, "", neurons, "", adapted.message]
+    if joint is not None and joint > 0:
+        lines.append(f"a fixed W costs a factor {adapted.h2_error / joint:.3g} on this task "
+                     f"(adapted over jointly trained)")
+    return "\n".join(lines)
