@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .activation import sigmoid, softplus
 from .controller import NeuralController
-from .fit import FitResult, _check_positive_int, batch_trust_region, halving_schedule
+from .fit import (FitResult, TaskViews, _check_positive_int, batch_trust_region,
+                  halving_schedule, progress_callback)
 from .objective import MultiTaskObjective
 from .targets import Target, as_target, h2_norm_squared
 
@@ -59,7 +59,7 @@ class BiasObjective:
 
 
 @dataclass
-class AdaptResult:
+class AdaptResult(TaskViews):
     """The outcome of :func:`adapt`.
 
     Attributes
@@ -96,17 +96,6 @@ class AdaptResult:
     def N(self) -> int:
         return self.controller.N
 
-    @property
-    def D(self) -> np.ndarray:
-        return sigmoid(self.pre_activation)
-
-    @property
-    def x_eq(self) -> np.ndarray:
-        return softplus(self.pre_activation)
-
-    @property
-    def bias(self) -> np.ndarray:
-        return self.controller.bias_for_pre_activation(self.pre_activation)[0]
 
     @property
     def relative_error(self) -> float:
@@ -237,23 +226,13 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
                            trivial, z_max, False,
                            "no pre-activation tried makes -I + D W Hurwitz", 0,
                            time.perf_counter() - start, info)
-    bar = callback = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=maxiter, desc="adapt", unit="it", leave=False)
-
-        def callback(it, costs):
-            bar.update(1)
-    try:
+    with progress_callback(progress, "adapt", maxiter) as callback:
         # Plain (unscaled) regions: z is a bounded coordinate, and good biases can sit in
         # narrow slivers of the Hurwitz set where relative steps keep failing.
         # Many diverse starts, pruned by successive halving: the lowest pool points are
         # often on a wide plateau, while the best basin starts higher.
         run = batch_trust_region(problem, x0, maxiter=maxiter, scaled=False,
                                  prune=halving_schedule(len(x0), maxiter), callback=callback)
-    finally:
-        if bar is not None:
-            bar.close()
     best = int(np.argmin(run.cost))
     z = problem.objective.pre_activation(run.x[best])
     error = float(run.cost[best])

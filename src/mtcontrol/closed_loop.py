@@ -958,7 +958,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
         the best open-loop start is returned with ``success = False``, a message
         saying so and ``closed_loop_stable = False``.
     """
-    from .fit import (_check_positive_int, _result, batch_bfgs, initial_point,
+    from .fit import (_check_positive_int, _result, batch_bfgs, initial_point, progress_callback,
                       random_starts)
 
     start_time = time.perf_counter()
@@ -967,16 +967,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
     open_obj = MultiTaskObjective(objective.targets, N, weights=weights, z_max=z_max)
     rng = np.random.default_rng(seed)
 
-    bar = callback = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(desc=f"closed-loop fit N={N} M={objective.M}", unit="it", leave=False)
-
-        def callback(it, costs):
-            bar.update(1)
-            bar.set_postfix(cost=f"{np.min(costs):.4g}")
-
-    try:
+    with progress_callback(progress, f"closed-loop fit N={N} M={objective.M}", None) as callback:
         if init is not None:
             inits = init if isinstance(init, (list, tuple)) else [init]
             starts = np.vstack([initial_point(open_obj, i)[None] for i in inits])
@@ -1005,9 +996,6 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
             best = int(np.argmin(costs))
             theta, converged, nit, history = starts[best], False, 0, []
             start_costs = []
-    finally:
-        if bar is not None:
-            bar.close()
 
     info = closed_loop_info(objective, theta)
     info.update({"stabilized_starts": len(stabilized), "starts": len(starts),

@@ -28,6 +28,7 @@ iterate, and the result, has finite cost.
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,8 +50,28 @@ METHODS = ("multistart", "bfgs", "paper-gd")
 FORMAT_VERSION = 1
 
 
+class TaskViews:
+    """Gains, equilibria and biases derived from ``pre_activation`` by Theorem 1.
+
+    For a class with attributes ``controller`` and ``pre_activation`` (``z``):
+    ``D = sigmoid(z)``, ``x_eq = softplus(z)``, ``bias = z - W x_eq``.
+    """
+
+    @property
+    def D(self) -> np.ndarray:
+        return sigmoid(self.pre_activation)
+
+    @property
+    def x_eq(self) -> np.ndarray:
+        return softplus(self.pre_activation)
+
+    @property
+    def bias(self) -> np.ndarray:
+        return self.controller.bias_for_pre_activation(self.pre_activation)[0]
+
+
 @dataclass
-class FitResult:
+class FitResult(TaskViews):
     """The outcome of :func:`fit`.
 
     Attributes
@@ -100,17 +121,6 @@ class FitResult:
     def M(self) -> int:
         return len(self.targets)
 
-    @property
-    def D(self) -> np.ndarray:
-        return sigmoid(self.pre_activation)
-
-    @property
-    def x_eq(self) -> np.ndarray:
-        return softplus(self.pre_activation)
-
-    @property
-    def bias(self) -> np.ndarray:
-        return self.controller.bias_for_pre_activation(self.pre_activation)[0]
 
     def linearized(self) -> list:
         """The linearizations ``(-I + D_i W, B, C)`` as ``control.StateSpace``."""
@@ -832,18 +842,8 @@ def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
                              "cost is infinite and it cannot start a fit")
         x0 = np.vstack([x0, extra])
 
-    bar = None
-    callback = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=maxiter, desc=f"fit N={N} M={objective.M}", unit="it", leave=False)
-
-        def callback(it, costs):
-            bar.update(1)
-            bar.set_postfix(cost=f"{np.min(costs):.4g}")
-
     info = {"restarts": restarts, "maxiter": maxiter}
-    try:
+    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
         if method == "multistart":
             schedule = halving_schedule(len(x0), maxiter)
             run = batch_trust_region(objective, x0, maxiter=maxiter, prune=schedule,
@@ -858,13 +858,27 @@ def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
             run = batch_gradient_descent(view, view.to_paper(x0), maxiter=maxiter,
                                          callback=callback)
             x_best_all = view.from_paper(run.x)
-    finally:
-        if bar is not None:
-            bar.close()
     best = int(np.argmin(run.cost))
     info["restart_costs"] = run.cost.tolist()
     return _result(objective, x_best_all[best], method, seed, bool(run.converged[best]),
                    int(run.nit[best]), run.history, start_time, info=info)
+
+
+@contextmanager
+def progress_callback(enabled: bool, desc: str, total=None):
+    """A tqdm bar over optimizer iterations, as an optimizer ``callback(it, costs)``.
+
+    Yields ``None`` (no callback) when ``enabled`` is false; the bar shows the best cost.
+    """
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
+    with tqdm(total=total, desc=desc, unit="it", leave=False) as bar:
+        def callback(it, costs):
+            bar.update(1)
+            bar.set_postfix(cost=f"{np.min(costs):.4g}")
+        yield callback
 
 
 def _result(objective, theta, method, seed, converged, nit, history, start_time, info=None):

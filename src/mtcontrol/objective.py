@@ -429,7 +429,7 @@ class MultiTaskObjective:
         """:meth:`evaluate` for a (K, P) batch; with ``project`` the ``C`` in ``thetas`` is
         replaced by the optimal output matrix (:meth:`optimal_output`).  Also returns the
         ``C`` used, (K, p, N)."""
-        K, N, M = thetas.shape[0], self.N, self.M
+        K, N = thetas.shape[0], self.N
         finite = np.all(np.isfinite(thetas), axis=1)
         if not finite.all():
             thetas = np.where(finite[:, None], thetas, 0.0)

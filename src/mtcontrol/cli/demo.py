@@ -175,8 +175,7 @@ def run_demo(out, *, order=3, seed=0, restarts=8, maxiter=1500, z_max=5.0, delta
 
 def evaluate(result, plants, names, T, delta):
     """Per-plant diagnostics and impulse-response curves of one fit."""
-    from ..closed_loop import (impulse_response, loop_errors, loops,
-                               nonlinear_impulse_response, pre_activation_peak)
+    from ..closed_loop import impulse_response, loop_errors, loops, pre_activation_peak
     from ..targets import h2_norm_squared
 
     errs = loop_errors(result, plants)
