@@ -738,7 +738,7 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
     faster than linearly with the iterations of the surviving runs) while an iteration
     costs ``O(P^3)`` per run (``P`` parameters), so few starts and long runs pay.  The
     budgets were set so that a fit takes about 1/20 of the naive multistart's time
-    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS-fit.md``).
+    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``).
     """
     if N <= 2:
         return 32, 600
@@ -827,7 +827,7 @@ def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
     rng = np.random.default_rng(seed)
     if method == "multistart":
         # Starts with self-inhibition (fast neurons) and spread gains reach the deep
-        # minima far more often than small random ones (benchmarks/RESULTS-fit.md).
+        # minima far more often than small random ones (benchmarks/RESULTS.md).
         x0 = np.vstack([structured_starts(objective),
                         random_starts(objective, restarts, rng, self_inhibition=(0.5, 50.0),
                                       z_scale=3.0)])[:restarts]
