@@ -70,7 +70,8 @@ def register(sub) -> None:
     p.add_argument("--order", "-N", type=int, default=3, metavar="N",
                    help="controller order (the paper uses 3)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fits' random starts")
-    p.add_argument("--restarts", type=int, default=8, help="random starts per fit")
+    p.add_argument("--restarts", type=int, default=16,
+                   help="random starts per fit (16: with 8, 2 of 5 seeds gave up one loop)")
     p.add_argument("--maxiter", type=int, default=1500,
                    help="BFGS iterations of the closed-loop fit")
     p.add_argument("--z-max", type=float, default=5.0,
@@ -101,7 +102,7 @@ def run(args) -> int:
 # The experiment
 # ---------------------------------------------------------------------------------------
 
-def run_demo(out, *, order=3, seed=0, restarts=8, maxiter=1500, z_max=5.0, delta=1e-2,
+def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delta=1e-2,
              horizon=10.0, progress=False, open_loop_maxiter=1000, max_extra_order=3,
              plots=True) -> dict:
     """Run the demo and write its files; returns the summary (also ``summary.json``).
