@@ -307,6 +307,15 @@ def _backtrack(evaluate, x, f, g, p, t0, active, c1=1e-4, shrink=0.5, max_halvin
     return step, x_new, f_new, g_new
 
 
+def _evaluate_starts(objective, x):
+    """Cost and gradient at the starts, which must all be feasible."""
+    f, g = objective.evaluate(x)
+    if not np.all(np.isfinite(f)):
+        bad = int(np.flatnonzero(~np.isfinite(f))[0])
+        raise ValueError(f"start {bad} is infeasible (some -I + D_i W is not Hurwitz)")
+    return f, g
+
+
 def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=30,
                callback=None):
     """BFGS with Armijo backtracking, run for a batch of starts in lock step.
@@ -326,10 +335,7 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
     """
     x = np.array(x0, dtype=float)
     K, P = x.shape
-    f, g = objective.evaluate(x)
-    if not np.all(np.isfinite(f)):
-        bad = int(np.flatnonzero(~np.isfinite(f))[0])
-        raise ValueError(f"start {bad} is infeasible (some -I + D_i W is not Hurwitz)")
+    f, g = _evaluate_starts(objective, x)
     H = np.broadcast_to(np.eye(P), (K, P, P)).copy()
     scaled = np.zeros(K, dtype=bool)
     active = np.ones(K, dtype=bool)
@@ -528,10 +534,7 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     x = np.array(x0, dtype=float)
     K, P = x.shape
     prune = dict(prune)
-    f, g = objective.evaluate(x)
-    if not np.all(np.isfinite(f)):
-        bad = int(np.flatnonzero(~np.isfinite(f))[0])
-        raise ValueError(f"start {bad} is infeasible (some -I + D_i W is not Hurwitz)")
+    f, g = _evaluate_starts(objective, x)
     H, ok = fd_hessian(objective, x, g)
     H[~ok] = np.eye(P)
     delta = np.full(K, float(delta0))

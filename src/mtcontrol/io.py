@@ -15,7 +15,18 @@ from pathlib import Path
 
 from .targets import Target, as_targets
 
-__all__ = ["load_targets", "save_targets", "targets_to_json"]
+__all__ = ["load_targets", "save_targets", "targets_to_json", "read_json"]
+
+
+def read_json(path, what: str):
+    """Parse a JSON file; errors name ``what`` and the path (``"cannot read targets file ..."``)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
 
 
 def load_targets(path) -> list[Target]:
@@ -28,12 +39,7 @@ def load_targets(path) -> list[Target]:
         names the file and the offending target.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise ValueError(f"cannot read targets file {path}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"targets file {path} is not valid JSON: {exc}") from None
+    data = read_json(path, "targets file")
     if isinstance(data, dict) and "targets" in data:
         data = data["targets"]
     if not isinstance(data, list):

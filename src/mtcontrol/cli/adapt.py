@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 
 from ..adapt import adapt
 from ..fit import METHODS, FitResult, fit
+from ..io import read_json
 from ..targets import as_targets
 from .common import format_table
 
@@ -41,12 +41,7 @@ def register(sub) -> None:
 def read_target(path):
     """The single target of ``TARGET.json`` (an object or a one-element list)."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise ValueError(f"cannot read target file {path}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"target file {path} is not valid JSON: {exc}") from None
+    data = read_json(path, "target file")
     if isinstance(data, dict) and "targets" in data:
         data = data["targets"]
     if isinstance(data, dict):
