@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from .controller import NeuralController
-from .fit import (FitResult, TaskViews, _check_positive_int, batch_trust_region,
+from .fit import (FitResult, TaskViews, _check_positive_int, _jsonable, batch_trust_region,
                   halving_schedule, progress_callback)
+from .io import targets_to_json
 from .objective import MultiTaskObjective
 from .targets import Target, as_target, h2_norm_squared
 
@@ -93,11 +94,6 @@ class AdaptResult(TaskViews):
     info: dict = field(default_factory=dict)
 
     @property
-    def N(self) -> int:
-        return self.controller.N
-
-
-    @property
     def relative_error(self) -> float:
         return self.h2_error / self.trivial if self.trivial > 0 else math.inf
 
@@ -113,14 +109,13 @@ class AdaptResult(TaskViews):
             "h2_error": float(self.h2_error), "trivial": float(self.trivial),
             "pre_activation": self.pre_activation.tolist(), "D": self.D.tolist(),
             "bias": self.bias.tolist(), "x_eq": self.x_eq.tolist(),
-            "target": {"A": t.A.tolist(), "B": t.B.tolist(), "C": t.C.tolist()},
+            "target": targets_to_json([t])[0],
             "W": self.controller.W.tolist(), "B": self.controller.B.tolist(),
             "C": self.controller.C.tolist(),
             "z_max": None if math.isinf(self.z_max) else float(self.z_max),
             "success": bool(self.success), "message": self.message, "nit": int(self.nit),
             "seconds": float(self.seconds),
-            "info": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                     for k, v in self.info.items()},
+            "info": _jsonable(self.info),
         }
 
     def save(self, path) -> Path:

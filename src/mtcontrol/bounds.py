@@ -38,7 +38,7 @@ from scipy.special import lambertw
 from .activation import logit, softplus
 from .controller import NeuralController
 from .objective import NotHurwitzError, cost_and_gradient
-from .targets import Target, as_targets, h2_norm_squared
+from .targets import Target, as_targets, h2_norm_squared, h2_squared
 
 __all__ = [
     "HSV_RTOL",
@@ -275,11 +275,6 @@ def hinf_norm(A, B, C, *, tol=1e-10) -> float:
     return max(float(value) * peak, peak)
 
 
-def _h2_squared(A, B, C) -> float:
-    P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-    return float(np.trace(C @ P @ C.T))
-
-
 # ---------------------------------------------------------------------------------------
 # Theorem 3
 # ---------------------------------------------------------------------------------------
@@ -511,7 +506,7 @@ def _truncation_error(bal: BalancedRealization, N: int) -> float:
     A = scipy.linalg.block_diag(bal.A, A11)
     B = np.vstack([bal.B, bal.B[:N]])
     C = np.hstack([bal.C, -bal.C[:, :N]])
-    return math.sqrt(max(_h2_squared(A, B, C), 0.0))
+    return math.sqrt(max(h2_squared(A, B, C), 0.0))
 
 
 # ---------------------------------------------------------------------------------------

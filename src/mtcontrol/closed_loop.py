@@ -44,7 +44,7 @@ import scipy.linalg
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .objective import HURWITZ_MARGIN, MultiTaskObjective
-from .targets import Target
+from .targets import Target, h2_squared
 
 __all__ = [
     "Plant", "as_plants", "feedback_loop", "neural_loop", "loops", "loop_poles",
@@ -692,7 +692,7 @@ class ClosedLoopObjective(MultiTaskObjective):
                 raise ValueError(f"desired loop {i} (plant {i} with target {i}) is not stable "
                                  f"enough: largest pole real part {abscissa:.6g} "
                                  f"(shift {self.shift:g})")
-            norms0.append(_h2_squared(A_d, B_d, C_d))
+            norms0.append(h2_squared(A_d, B_d, C_d))
             desired.append((A_d - self.shift * np.eye(A_d.shape[0]), B_d, C_d))
         self.desired_h2_squared = np.array(norms0)
         if isinstance(weights, str) and weights == "relative":
@@ -723,7 +723,7 @@ class ClosedLoopObjective(MultiTaskObjective):
                 np.array(tasks), st(lambda i: self.plants[i].A), st(lambda i: self.plants[i].B),
                 st(lambda i: self.plants[i].C), A_d, C_d, C_n,
                 B_n @ T(B_n), T(C_n) @ C_n, B_d @ T(B_n), T(C_d) @ C_n,
-                np.array([_h2_squared(A_d[j], B_d[j], C_d[j]) for j in range(len(tasks))])))
+                np.array([h2_squared(A_d[j], B_d[j], C_d[j]) for j in range(len(tasks))])))
         return groups
 
     def with_shift(self, shift, barrier=0.0) -> "ClosedLoopObjective":
@@ -858,11 +858,6 @@ class ClosedLoopObjective(MultiTaskObjective):
             b = np.trace(PI, axis1=-2, axis2=-1).sum(axis=1)
             G = G + (self.barrier / self.weights[g.tasks])[None, :, None, None] * (QI @ PI)
         return J, G, b
-
-
-def _h2_squared(A, B, C) -> float:
-    P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-    return float(np.trace(C @ P @ C.T))
 
 
 # ---------------------------------------------------------------------------------------
@@ -1048,13 +1043,13 @@ def loop_errors(result, plants) -> dict:
         alpha = spectral_abscissa(neural)
         abscissa.append(alpha)
         A_d, B_d, C_d = (np.asarray(M, dtype=float) for M in (desired.A, desired.B, desired.C))
-        norm = _h2_squared(A_d, B_d, C_d)
+        norm = h2_squared(A_d, B_d, C_d)
         if alpha >= 0:
             errors.append(np.inf)
             relative.append(np.inf)
             continue
         A_n, B_n, C_n = (np.asarray(M, dtype=float) for M in (neural.A, neural.B, neural.C))
-        e = _h2_squared(scipy.linalg.block_diag(A_d, A_n), np.vstack([B_d, B_n]),
+        e = h2_squared(scipy.linalg.block_diag(A_d, A_n), np.vstack([B_d, B_n]),
                         np.hstack([C_d, -C_n]))
         errors.append(max(e, 0.0))
         relative.append(max(e, 0.0) / norm)

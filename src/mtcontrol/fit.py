@@ -69,6 +69,10 @@ class TaskViews:
     def bias(self) -> np.ndarray:
         return self.controller.bias_for_pre_activation(self.pre_activation)[0]
 
+    @property
+    def N(self) -> int:
+        return self.controller.N
+
 
 @dataclass
 class FitResult(TaskViews):
@@ -114,13 +118,8 @@ class FitResult(TaskViews):
     info: dict = field(default_factory=dict)
 
     @property
-    def N(self) -> int:
-        return self.controller.N
-
-    @property
     def M(self) -> int:
         return len(self.targets)
-
 
     def linearized(self) -> list:
         """The linearizations ``(-I + D_i W, B, C)`` as ``control.StateSpace``."""

@@ -174,7 +174,11 @@ def h2_norm_squared(target: Target) -> float:
     This is also the cost of approximating ``target`` by a controller whose output
     matrix is zero, the trivial value the multi-task cost must beat.
     """
-    A, B, C = as_target(target)
+    return h2_squared(*as_target(target))
+
+
+def h2_squared(A, B, C) -> float:
+    """``tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for internal realizations)."""
     P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
     return float(np.trace(C @ P @ C.T))
 
