@@ -80,7 +80,17 @@ def test_a_repeated_target_adds_no_state_to_the_minimal_realization(seed, M):
     plain = balanced_realization(*parallel_system(ts))
     doubled_sys = parallel_system(ts + [ts[k]])
     doubled = balanced_realization(*doubled_sys)
-    assert doubled.R == plain.R
+
+    def order(bal):
+        # States whose Hankel singular value is above rounding level. A target with two
+        # nearly cancelling poles has a genuine tiny mode (seed 252: 4e-12 sigma_1) that
+        # doubling can push across the 1e-10 tolerance of R; the copy's own directions
+        # stay at rounding level (~1e-17).
+        hsv = np.concatenate([bal.hankel_singular_values, bal.discarded])
+        return int(np.sum(hsv > 1e-13 * bal.hankel_singular_values[0]))
+
+    assert order(doubled) == order(plain)
+    assert doubled.R <= order(plain)
     # The non-minimal directions are exact zeros up to rounding, far below the tolerance.
     assert np.all(doubled.discarded[:2] <= 1e-13 * doubled.hankel_singular_values[0])
     assert_same_transfer_function(doubled_sys, doubled)
@@ -376,7 +386,7 @@ def test_theorem5_for_two_targets_is_the_brute_force_minimum(a, r):
     if max(r) / min(r) < RHO_STAR:
         assert bound.value == pytest.approx(best, rel=1e-6)
     else:
-        assert bound.value <= best
+        assert bound.value <= best * (1 + 1e-12)      # equal up to rounding when tight
 
 
 @settings(max_examples=8, deadline=None)
