@@ -88,7 +88,7 @@ def summary(rows, log=print):
     return out
 
 
-def throughput(M=5, N=4, K=32, repeats=7, log=print):
+def throughput(M=5, N=4, K=32, repeats=15, log=print):
     targets = as_targets(random_targets(M, seed=SET_SEED_BASE))
     obj = MultiTaskObjective(targets, N, z_max=np.inf)
     X = random_starts(obj, K, np.random.default_rng(0))

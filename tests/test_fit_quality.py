@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 import mtcontrol.objective as objective_module
 from mtcontrol.activation import sigmoid
-from mtcontrol.fit import (_trust_region_steps, batch_trust_region, default_budget, fd_hessian,
+from mtcontrol.fit import (SinhCoordinates, _subproblem_steps, _trust_region_step_cholesky,
+                           _trust_region_steps, batch_trust_region, default_budget, fd_hessian,
                            fit, halving_schedule, random_starts, structured_starts)
 from mtcontrol.objective import (MultiTaskObjective, ProjectedObjective, _consistent,
                                  cost_and_gradient)
@@ -159,6 +160,68 @@ def test_trust_region_steps_satisfy_the_optimality_conditions(seed, P, radius):
         assert model[r] <= cauchy + 1e-9 * (1 + abs(cauchy))
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), P=st.integers(1, 40), radius=st.floats(1e-3, 1e3),
+       convex=st.booleans())
+def test_cholesky_trust_region_step_is_nearly_optimal(seed, P, radius, convex):
+    # The More-Sorensen iteration stops with | |p| - radius | <= rtol radius, so (their
+    # Lemma) its model decrease is at least (1 - rtol)^2 of the exact one; where it
+    # returns a step, (H + s I) p = -g with H + s I positive semidefinite, s >= 0.
+    rng = np.random.default_rng(seed)
+    R = rng.standard_normal((P, P))
+    H = R @ R.T if convex else R + R.T
+    g = rng.standard_normal(P)
+    out = _trust_region_step_cholesky(H, g, radius, 0.0)
+    if out is None:  # the hard case: the caller falls back to the eigendecomposition
+        return
+    p, pred, s = out
+    assert s >= 0 and np.linalg.eigvalsh(H + s * np.eye(P)).min() >= -1e-10 * (1 + np.abs(H).max())
+    np.testing.assert_allclose((H + s * np.eye(P)) @ p, -g, atol=1e-8 * (1 + np.abs(g).max()))
+    norm = np.linalg.norm(p)
+    assert norm <= radius * (1 + 1e-2 + 1e-12)
+    assert s == 0 or abs(norm - radius) <= 1e-2 * radius
+    np.testing.assert_allclose(pred, -(g @ p + 0.5 * p @ H @ p), rtol=1e-9, atol=1e-12)
+    ev, Q = np.linalg.eigh(H[None])
+    exact = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]), np.array([radius]))[1][0]
+    assert pred >= (1 - 1e-2) ** 2 * exact - 1e-9 * (1 + abs(exact))
+
+
+def test_subproblem_hard_case_falls_back_to_the_eigendecomposition():
+    # g orthogonal to the lowest eigenvector and a large radius: no shift above
+    # -lambda_min reaches the boundary, so the Cholesky iteration gives up and the
+    # eigendecomposition reaches it by adding a multiple of the lowest eigenvector.
+    P = 32  # at CHOLESKY_MIN_PARAMS or above
+    ev = np.concatenate([[-1.0], np.linspace(1.0, 3.0, P - 1)])
+    Q = np.linalg.qr(np.random.default_rng(0).standard_normal((P, P)))[0]
+    H = (Q * ev) @ Q.T
+    g = Q[:, 1:] @ np.ones(P - 1)
+    assert _trust_region_step_cholesky(H, g, 10.0) is None
+    shift = np.zeros(1)
+    p, pred = _subproblem_steps(H[None], g[None], np.array([10.0]), shift, np.array([0]))
+    np.testing.assert_allclose(np.linalg.norm(p), 10.0, rtol=1e-3)
+    np.testing.assert_allclose((H + np.eye(P)) @ p[0], -g, atol=1e-8)  # shift = -lambda_min
+    np.testing.assert_allclose(pred[0], -(g @ p[0] + 0.5 * p[0] @ H @ p[0]), rtol=1e-12)
+
+
+def test_sinh_coordinates_chain_the_gradient_and_invert():
+    obj = MultiTaskObjective(random_targets(3, seed=4), 3)
+    view = SinhCoordinates(obj)
+    theta = random_starts(obj, 2, np.random.default_rng(4), self_inhibition=(0.5, 50.0))
+    theta[:, 0] = -300.0  # far out, where arcsinh is logarithmic
+    u = view.from_theta(theta)
+    np.testing.assert_allclose(view.to_theta(u), theta, rtol=1e-13)
+    f, g = view.evaluate(u)
+    np.testing.assert_allclose(f, obj.evaluate(theta)[0], rtol=1e-14)
+    h = 1e-6
+    for j in (0, 5, obj.n_params - 1):
+        e = np.zeros(obj.n_params)
+        e[j] = h
+        fd = (view.evaluate(u + e)[0] - view.evaluate(u - e)[0]) / (2 * h)
+        np.testing.assert_allclose(g[:, j], fd, rtol=1e-5, atol=1e-9)
+    # Overflowing coordinates are infeasible, not an error.
+    assert np.isinf(view.evaluate(np.full((1, obj.n_params), 800.0))[0]).all()
+
+
 def test_trust_region_minimizes_a_convex_quadratic_and_stays_feasible():
     rng = np.random.default_rng(1)
     R = rng.standard_normal((5, 5))
@@ -173,17 +236,24 @@ def test_trust_region_minimizes_a_convex_quadratic_and_stays_feasible():
     assert np.all(np.isfinite(costs)) and np.all(np.diff(np.array(costs), axis=0) <= 1e-15)
 
 
-def test_trust_region_keeps_every_iterate_hurwitz_on_the_objective():
-    obj = MultiTaskObjective(random_targets(3, seed=8), 3)
+@pytest.mark.parametrize("M, N, sinh", [(3, 3, False), (5, 4, False), (5, 4, True)])
+def test_trust_region_keeps_every_iterate_hurwitz_on_the_objective(M, N, sinh):
+    # (3, 3): 24 parameters, eigendecomposition subproblems; (5, 4): 44, Cholesky ones.
+    obj = MultiTaskObjective(random_targets(M, seed=8), N)
     x0 = random_starts(obj, 4, np.random.default_rng(2), self_inhibition=(0.5, 50.0))
+    view = SinhCoordinates(obj) if sinh else obj
     seen = []
-    run = batch_trust_region(obj, x0, maxiter=60, prune=[(20, 2)],
+    run = batch_trust_region(view, view.from_theta(x0) if sinh else x0, maxiter=60,
+                             prune=[(20, 2)], scaled=not sinh,
                              callback=lambda it, f: seen.append(f.copy()))
     seen = np.array(seen)
     assert np.all(np.isfinite(seen))
     assert np.all(np.diff(seen, axis=0) <= 1e-12 * np.abs(seen[:-1]))
+    assert seen[-1].min() < 0.5 * obj.evaluate(x0)[0].min()
+    if sinh:
+        run.x = view.to_theta(run.x)
     W, B, C, z = obj.unpack(run.x)
-    A_L = -np.eye(3) + sigmoid(z)[..., :, None] * W[:, None]
+    A_L = -np.eye(N) + sigmoid(z)[..., :, None] * W[:, None]
     assert np.linalg.eigvals(A_L).real.max() < 0
     assert np.all(run.cost <= obj.evaluate(x0)[0])
 

@@ -7,12 +7,14 @@ and returns a :class:`FitResult`.  Three methods:
 ``"multistart"`` (default)
     Starts (the Theorem 3 construction and random ones with self-inhibited neurons,
     :func:`random_starts`; how many and how long: :func:`default_budget`) run as one
-    batch by a scaled trust-region SR1 method (:func:`batch_trust_region`) with periodic
-    finite-difference Hessians, pruned by successive halving (:func:`halving_schedule`)
-    to the 2 best, which run on to ``maxiter``.  The problem is strongly non-convex and its good minima lie far out
-    (fast neurons, saturated gains); on random target sets this finds lower costs than
-    20 BFGS runs of 3000 iterations in about 1/20 of their time
-    (``benchmarks/fit_quality.py``).
+    batch by a trust-region SR1 method (:func:`batch_trust_region`) with periodic
+    finite-difference Hessians, in the coordinates ``arcsinh(theta)``
+    (:class:`SinhCoordinates`), pruned by successive halving (:func:`halving_schedule`)
+    to the 2 best, which run on to ``maxiter``.  The problem is strongly non-convex and
+    its good minima lie far out (fast neurons, saturated gains), along valleys in which
+    parameters grow by orders of magnitude; on random target sets this finds lower
+    costs than 20 BFGS runs of 3000 iterations in a small fraction of their time
+    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``).
 ``"bfgs"``
     Quasi-Newton from several random starts run as one batch (:func:`batch_bfgs`), the
     best one kept.
@@ -28,12 +30,14 @@ iterate, and the result, has finite cost.
 from __future__ import annotations
 
 import json
+import math
 from contextlib import contextmanager
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs, dtrtrs as trtrs
 
 from .activation import logit, sigmoid, softplus
 from .controller import NeuralController
@@ -41,6 +45,7 @@ from .objective import MultiTaskObjective
 from .targets import Target, as_targets, to_statespace
 
 __all__ = ["fit", "FitResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
+           "SinhCoordinates",
            "fd_hessian", "random_starts", "structured_starts", "initial_point",
            "default_budget", "halving_schedule", "METHODS", "FORMAT_VERSION"]
 
@@ -484,10 +489,88 @@ def _trust_region_steps(ev, Q, gt, delta):
     return p, predicted
 
 
+#: From this many parameters on, :func:`batch_trust_region` solves its subproblems by
+#: Cholesky factorizations, one run at a time; below, by one batched eigendecomposition
+#: (cheaper for small matrices, where the per-call overhead dominates).
+CHOLESKY_MIN_PARAMS = 30
+
+
+def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
+    """One run's trust-region step by Cholesky factorizations (More and Sorensen, 1983).
+
+    Solves ``min g.p + p.H p / 2`` subject to ``|p| <= delta`` like
+    :func:`_trust_region_steps`, but with a few factorizations of ``H + sigma I``
+    instead of an eigendecomposition (several times cheaper for the 30-100 parameters
+    of a fit): the Newton step where ``H`` is positive definite and the step fits, else
+    a ``sigma`` with ``| |p(sigma)| - delta | <= rtol delta`` by safeguarded Newton
+    iterations on ``1/delta - 1/|p(sigma)|``, bracketed by the bounds of More and
+    Sorensen and started from ``sigma0`` (the previous iteration's shift).
+
+    Returns ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle
+    (the hard case, where ``g`` is nearly orthogonal to the lowest eigenvector), for
+    which the caller falls back to the eigendecomposition.
+    """
+    gnorm = math.sqrt(g @ g)
+    hnorm = np.abs(H).sum(axis=0).max()
+    base = H.diagonal().copy()
+    lo = max(0.0, -base.min(), gnorm / delta - hnorm)
+    hi = gnorm / delta + hnorm
+    sigma = min(max(sigma0, lo), hi)
+    Hs = H.copy()
+    diag = np.einsum("ii->i", Hs)  # a writable view of the diagonal
+    for _ in range(maxit):
+        diag[:] = base + sigma
+        L, info = potrf(Hs, lower=1, clean=1)
+        if info != 0:  # not positive definite: the shift is below -lambda_min
+            lo = sigma
+            sigma = max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
+            continue
+        p = potrs(L, -g, lower=1)[0]
+        pnorm = math.sqrt(p @ p)
+        if (sigma == 0.0 and pnorm <= delta) or abs(pnorm - delta) <= rtol * delta:
+            return p, -(g @ p + 0.5 * p @ (H @ p)), sigma
+        if pnorm < delta:
+            hi = sigma
+        else:
+            lo = sigma
+        q = trtrs(L, p, lower=1)[0]
+        trial = sigma + (pnorm * pnorm / (q @ q)) * (pnorm - delta) / delta
+        if not lo < trial < hi:
+            trial = max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
+        if hi - lo <= 1e-14 * max(hi, 1.0):
+            break
+        sigma = trial
+    return None
+
+
+def _subproblem_steps(Hs, gs, delta, shift, idx):
+    """Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``) with radii ``delta``.
+
+    By :func:`_trust_region_step_cholesky` from ``CHOLESKY_MIN_PARAMS`` parameters on
+    (warm-started from and updating the shifts ``shift[idx]``),
+    and by one batched eigendecomposition (:func:`_trust_region_steps`) below that and
+    for the runs where the Cholesky iteration does not settle.
+    """
+    R, P = gs.shape
+    pt, predicted = np.empty((R, P)), np.empty(R)
+    hard = [] if P >= CHOLESKY_MIN_PARAMS else list(range(R))
+    for r in (range(R) if P >= CHOLESKY_MIN_PARAMS else ()):
+        out = _trust_region_step_cholesky(Hs[r], gs[r], delta[r], shift[idx[r]])
+        if out is None:
+            hard.append(r)
+        else:
+            pt[r], predicted[r], shift[idx[r]] = out
+    if hard:
+        ev, Q = np.linalg.eigh(Hs[hard])
+        gq = np.einsum("rpq,rp->rq", Q, gs[hard])
+        pt[hard], predicted[hard] = _trust_region_steps(ev, Q, gq, delta[hard])
+    return pt, predicted
+
+
 def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
                        gtol=1e-10, ftol=1e-12, patience=100, prune=(), scaled=True,
                        callback=None):
-    """Scaled trust-region quasi-Newton (SR1) method for a batch of starts in lock step.
+    """Trust-region quasi-Newton (SR1) method for a batch of starts in lock step.
 
     The model Hessian of each run starts as a finite-difference Hessian
     (:func:`fd_hessian`), is refreshed that way every ``hessian_every`` iterations (0:
@@ -496,10 +579,13 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     curvature that this problem has almost everywhere, which BFGS cannot.  (Measured:
     updating from accepted trials only, or reusing a decomposition for a second
     iteration, costs an order of magnitude in final cost at equal iterations.)  Each
-    iteration solves the trust-region subproblem exactly (:func:`_trust_region_steps`).
-    The region is measured in the scaled variable ``p / (1 + |x|)``: the good minima lie
-    far out in parameter space (fast poles, saturated gains), and relative steps let a
-    run travel there in geometrically growing strides.  A trial point where some
+    iteration solves the trust-region subproblem to within 1 % of the radius
+    (:func:`_subproblem_steps`: Cholesky-based More-Sorensen iterations, or an
+    eigendecomposition for small problems and the hard case).  With ``scaled`` the
+    region is measured in the relative variable ``p / (1 + |x|)``, which lets a run
+    travel far out in geometrically growing strides; :func:`fit` instead runs it on
+    :class:`SinhCoordinates` with ``scaled=False``, which does the same and also makes
+    the quadratic model follow costs that vary with log-parameters.  A trial point where some
     ``-I + D_i W`` is not Hurwitz has ``inf`` cost and is rejected, so every accepted
     iterate stays feasible.
 
@@ -541,6 +627,7 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     converged = np.zeros(K, dtype=bool)
     nit = np.zeros(K, dtype=int)
     since_hessian = np.zeros(K, dtype=int)
+    shift = np.zeros(K)
     window = [f.copy()]
     history = [float(np.min(f))]
     for it in range(1, maxiter + 1):
@@ -549,9 +636,8 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
             break
         xa, ga, Ha = x[idx], g[idx], H[idx]
         sc = 1.0 + np.abs(xa) if scaled else np.ones_like(xa)
-        ev, Q = np.linalg.eigh(Ha * sc[:, :, None] * sc[:, None, :])
-        gq = np.einsum("rpq,rp->rq", Q, ga * sc)
-        pt, predicted = _trust_region_steps(ev, Q, gq, delta[idx])
+        Hs, gs = Ha * sc[:, :, None] * sc[:, None, :], ga * sc
+        pt, predicted = _subproblem_steps(Hs, gs, delta[idx], shift, idx)
         step = pt * sc
         ft, gt = objective.evaluate(xa + step)
         finite = np.isfinite(ft)
@@ -680,6 +766,39 @@ class PaperCoordinates:
         return costs, grads
 
 
+class SinhCoordinates:
+    """The objective in the coordinates ``u = arcsinh(theta)``, entry by entry.
+
+    Near 0 the map is the identity; far out ``u ~ sign(theta) log(2 |theta|)``, so a
+    quadratic model in ``u`` follows costs that change with the logarithm of a
+    parameter.  That is the shape of this problem's deep valleys: along them a neuron's
+    self-inhibition and its input weight grow by orders of magnitude while the cost
+    keeps falling (a fast neuron approaching a static map), and a trust-region method
+    in ``u`` travels them in far fewer iterations than one in ``theta``, even with
+    relative steps (measured in ``benchmarks/RESULTS.md``).  The gradient is
+    ``dJ/du = dJ/dtheta * cosh(u)``.
+    """
+
+    def __init__(self, objective: MultiTaskObjective):
+        self.objective = objective
+        self.n_params = objective.n_params
+
+    @staticmethod
+    def to_theta(u):
+        with np.errstate(over="ignore"):  # beyond |u| ~ 710 theta is inf: infeasible
+            return np.sinh(u)
+
+    @staticmethod
+    def from_theta(theta):
+        return np.arcsinh(theta)
+
+    def evaluate(self, u):
+        u = np.asarray(u, dtype=float)
+        costs, grads = self.objective.evaluate(self.to_theta(u))
+        with np.errstate(over="ignore", invalid="ignore"):
+            return costs, grads * np.cosh(u)
+
+
 # ---------------------------------------------------------------------------------------
 # fit
 # ---------------------------------------------------------------------------------------
@@ -726,29 +845,30 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
 def default_budget(M: int, N: int) -> tuple[int, int]:
     """Default ``(restarts, maxiter)`` of the ``"multistart"`` method.
 
-    =========  ==============================  ===========
-    ``N``      ``restarts``                    ``maxiter``
-    =========  ==============================  ===========
-    1, 2       32                              600
-    3, 4       8 (M <= 6), 12 (M <= 8), 16     600, 700
-    5, 6       4                               500
-    >= 7       4                               400
-    =========  ==============================  ===========
+    =========  ==========================================  ======================
+    ``N``      ``restarts``                                ``maxiter``
+    =========  ==========================================  ======================
+    1, 2       32                                          600
+    3, 4       8 (M <= 6), 12 (M <= 8), 16                 600, 800, 700
+    5, 6       6                                           500
+    >= 7       4                                           400
+    =========  ==========================================  ======================
 
     Small controllers have genuine local minima and cheap iterations, so many starts
     pay; larger ones need long runs into far-out valleys (the final cost falls much
     faster than linearly with the iterations of the surviving runs) while an iteration
     costs ``O(P^3)`` per run (``P`` parameters), so few starts and long runs pay.  The
-    budgets were set so that a fit takes about 1/20 of the naive multistart's time
-    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``).
+    budgets for (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded target
+    sets so that a fit takes at most about 1/20 of the naive multistart's time
+    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
     """
     if N <= 2:
         return 32, 600
     if N <= 4:
         if M <= 6:
             return 8, 600
-        return (12 if M <= 8 else 16), 700
-    return 4, (500 if N <= 6 else 400)
+        return (12, 800) if M <= 8 else (16, 700)
+    return (6, 500) if N <= 6 else (4, 400)
 
 
 def halving_schedule(restarts: int, maxiter: int) -> list[tuple[int, int]]:
@@ -848,10 +968,11 @@ def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
     with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
         if method == "multistart":
             schedule = halving_schedule(len(x0), maxiter)
-            run = batch_trust_region(objective, x0, maxiter=maxiter, prune=schedule,
-                                     callback=callback)
+            view = SinhCoordinates(objective)
+            run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
+                                     prune=schedule, scaled=False, callback=callback)
             info["schedule"] = schedule
-            x_best_all = run.x
+            x_best_all = view.to_theta(run.x)
         elif method == "bfgs":
             run = batch_bfgs(objective, x0, maxiter=maxiter, callback=callback)
             x_best_all = run.x

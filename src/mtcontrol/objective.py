@@ -28,6 +28,7 @@ it is what every faster evaluation in the package is tested against.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -227,6 +228,9 @@ def task_costs(W, B, C, D, targets) -> np.ndarray:
 #: this fall back to SciPy's Schur-based solvers (Bartels-Stewart), which do not need
 #: diagonalizability.  Errors of the eigenbasis solve grow like ``cond(V)^2 * eps``.
 EIG_COND_LIMIT = 1e5
+
+#: Parameter vectors with an entry of at least this magnitude count as infeasible.
+PARAMETER_LIMIT = 1e100
 
 #: Relative tolerance of the consistency test on each task's H2 terms (see
 #: :meth:`MultiTaskObjective.evaluate`).
@@ -430,7 +434,8 @@ class MultiTaskObjective:
         replaced by the optimal output matrix (:meth:`optimal_output`).  Also returns the
         ``C`` used, (K, p, N)."""
         K, N = thetas.shape[0], self.N
-        finite = np.all(np.isfinite(thetas), axis=1)
+        # Entries beyond PARAMETER_LIMIT overflow in B B^T and the like: infeasible too.
+        finite = np.all(np.abs(thetas) < PARAMETER_LIMIT, axis=1)
         if not finite.all():
             thetas = np.where(finite[:, None], thetas, 0.0)
         W, B, C, z = self.unpack(thetas)
@@ -445,8 +450,15 @@ class MultiTaskObjective:
             C = self._optimal_output(feasible, slow, lam, V, Vinv, A_L, B)
         S12, S22, G, dB, dC = self._all_terms(feasible, lam, V, Vinv, B, C)
         for k, i in zip(*np.nonzero(slow & feasible[:, None])):
-            S12[k, i], S22[k, i], G[k, i], dB[k, i], dC[k, i] = \
-                self._reference_terms(i, A_L[k, i], B[k], C[k])
+            try:
+                with warnings.catch_warnings():
+                    # SciPy notes nearly singular equations (trial points at the edge of
+                    # the Hurwitz set); the consistency test below judges the result.
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    S12[k, i], S22[k, i], G[k, i], dB[k, i], dC[k, i] = \
+                        self._reference_terms(i, A_L[k, i], B[k], C[k])
+            except (ValueError, np.linalg.LinAlgError):  # overflow inside the solvers
+                feasible[k] = False
         feasible &= np.all(_consistent(self._h2, S12, S22), axis=1)
         task = np.where(feasible[:, None], self._h2 - 2.0 * S12 + S22, np.inf)
         costs = np.where(feasible, np.where(feasible[:, None], task, 0.0) @ self.weights,
