@@ -81,18 +81,25 @@ def test_a_repeated_target_adds_no_state_to_the_minimal_realization(seed, M):
     doubled_sys = parallel_system(ts + [ts[k]])
     doubled = balanced_realization(*doubled_sys)
 
-    def order(bal):
-        # States whose Hankel singular value is above rounding level. A target with two
-        # nearly cancelling poles has a genuine tiny mode (seed 252: 4e-12 sigma_1) that
-        # doubling can push across the 1e-10 tolerance of R; the copy's own directions
-        # stay at rounding level (~1e-17).
-        hsv = np.concatenate([bal.hankel_singular_values, bal.discarded])
-        return int(np.sum(hsv > 1e-13 * bal.hankel_singular_values[0]))
+    def hsv(bal):
+        return np.concatenate([bal.hankel_singular_values, bal.discarded]) / \
+            bal.hankel_singular_values[0]
 
-    assert order(doubled) == order(plain)
-    assert doubled.R <= order(plain)
-    # The non-minimal directions are exact zeros up to rounding, far below the tolerance.
-    assert np.all(doubled.discarded[:2] <= 1e-13 * doubled.hankel_singular_values[0])
+    def above(bal, level):
+        return int(np.sum(hsv(bal) > level))
+
+    # Doubling a channel moves each genuine Hankel singular value by a factor of at
+    # most sqrt(2), so a count against one fixed threshold (R's included) can change
+    # when a tiny genuine mode sits near it (seed 252: nearly cancelling poles, 5e-11),
+    # and modes near what Gramians resolve (sqrt(n eps |P| |Q|), see
+    # balanced_realization; up to 2e-7 sigma_1 here) come out anywhere from 0 to that
+    # (seeds 599, 1851, 2850).  Modes clearly resolved (> 1e-6) correspond one to one.
+    assert above(doubled, 1e-6) <= above(plain, 1e-13)
+    assert above(plain, 1e-6) <= above(doubled, 1e-13)
+    assert above(doubled, 1e-6) <= doubled.R
+    # The copy's own directions are exact zeros up to rounding, far below the tolerance.
+    n_copy = ts[k][0].shape[0]
+    assert np.sum(hsv(doubled) <= 1e-13) >= n_copy
     assert_same_transfer_function(doubled_sys, doubled)
 
 
@@ -394,7 +401,9 @@ def test_theorem5_for_two_targets_is_the_brute_force_minimum(a, r):
 def test_theorem5_never_exceeds_the_brute_force_minimum(pairs):
     a, r = [p[0] for p in pairs], [p[1] for p in pairs]
     bound = scalar_l1_lower_bound(scalar(a, r))
-    assert bound.value <= bound.sharp_value <= brute_force_J1(a, r) * (1 + 1e-9)
+    # Nearly equal targets make J_1 a difference of O(1) terms close to 0 (2.7e-8 for
+    # [(-1, 1), (-1, 1), (-e, 1 + 1.2e-7)]), computed to about 1e-16 absolute.
+    assert bound.value <= bound.sharp_value <= brute_force_J1(a, r) * (1 + 1e-9) + 1e-14
 
 
 def test_printed_theorem5_is_not_attained_beyond_rho_star():

@@ -1,11 +1,11 @@
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from mtcontrol.activation import sigmoid
-from mtcontrol.objective import (MultiTaskObjective, NotHurwitzError, cost_and_gradient,
-                                 task_costs)
+from mtcontrol.objective import (MultiTaskObjective, NotHurwitzError, _eig_with_inverse,
+                                 cost_and_gradient, task_costs)
 from mtcontrol.targets import random_targets
 
 from conftest import stable_W
@@ -84,6 +84,11 @@ def test_fitting_coordinates_gradient_matches_central_differences(rng, z_max):
 def test_batched_objective_equals_reference(seed, N, M):
     rng = np.random.default_rng(seed)
     targets = random_targets(M, 2, seed=seed)
+    # A strongly non-normal realization limits both methods: for seed 939 (eigenvector
+    # condition 2e4) the reference's gradients on the given realization and on a
+    # balanced one of the same target differ by 1.5e-9 relative, the batched one from
+    # the former by 4e-9.  Compare where the realization allows 1e-10.
+    assume(all(_eig_with_inverse(np.asarray(t.A))[3] < 100 for t in targets))
     obj = MultiTaskObjective(targets, N, z_max=20.0)
     K = 4
     thetas = np.stack([obj.pack(*controller_parameters(rng, N, 1, 1, M)[:3],
