@@ -544,18 +544,19 @@ def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
 
 
 def _subproblem_steps(Hs, gs, delta, shift, idx):
-    """Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``) with radii ``delta``.
+    """Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``), radii ``delta``.
 
     By :func:`_trust_region_step_cholesky` from ``CHOLESKY_MIN_PARAMS`` parameters on
-    (warm-started from and updating the shifts ``shift[idx]``),
-    and by one batched eigendecomposition (:func:`_trust_region_steps`) below that and
-    for the runs where the Cholesky iteration does not settle.
+    (warm-started from, and updating, the shifts ``shift[idx]``); by one batched
+    eigendecomposition (:func:`_trust_region_steps`) below that and for the runs where
+    the Cholesky iteration does not settle.
     """
     R, P = gs.shape
     pt, predicted = np.empty((R, P)), np.empty(R)
-    hard = [] if P >= CHOLESKY_MIN_PARAMS else list(range(R))
-    for r in (range(R) if P >= CHOLESKY_MIN_PARAMS else ()):
-        out = _trust_region_step_cholesky(Hs[r], gs[r], delta[r], shift[idx[r]])
+    hard = []
+    for r in range(R):
+        out = (_trust_region_step_cholesky(Hs[r], gs[r], delta[r], shift[idx[r]])
+               if P >= CHOLESKY_MIN_PARAMS else None)
         if out is None:
             hard.append(r)
         else:
@@ -585,9 +586,9 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     region is measured in the relative variable ``p / (1 + |x|)``, which lets a run
     travel far out in geometrically growing strides; :func:`fit` instead runs it on
     :class:`SinhCoordinates` with ``scaled=False``, which does the same and also makes
-    the quadratic model follow costs that vary with log-parameters.  A trial point where some
-    ``-I + D_i W`` is not Hurwitz has ``inf`` cost and is rejected, so every accepted
-    iterate stays feasible.
+    the quadratic model follow costs that vary with log-parameters.  A trial point
+    where some ``-I + D_i W`` is not Hurwitz has ``inf`` cost and is rejected, so every
+    accepted iterate stays feasible.
 
     A run stops when its gradient norm falls below ``gtol * (1 + |f|)``, when its trust
     region has shrunk below ``1e-12`` (scaled), or when its cost has decreased by less

@@ -25,8 +25,9 @@ def register(sub) -> None:
                    help="controller order N (number of neurons)")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimizer's random starts")
     p.add_argument("--method", choices=METHODS, default="multistart",
-                   help="multistart: batched trust-region SR1 in arcsinh coordinates from many starts, "
-                        "pruned by successive halving (the default, near-best minima); "
+                   help="multistart: batched trust-region SR1 in arcsinh coordinates "
+                        "from many starts, pruned by successive halving (the default, "
+                        "near-best minima); "
                         "bfgs: batched quasi-Newton multistart; paper-gd: the paper's "
                         "plain gradient descent")
     p.add_argument("--restarts", type=int, default=None,
