@@ -311,6 +311,17 @@ def _backtrack(evaluate, x, f, g, p, t0, active, c1=1e-4, shrink=0.5, max_halvin
     return step, x_new, f_new, g_new
 
 
+def _stop_stalled(window, f, active, converged, ftol, patience):
+    """Record ``f`` in ``window``; stop (in place) the active runs whose cost fell by less
+    than a relative ``ftol`` per iteration over the last ``patience`` iterations."""
+    window.append(f.copy())
+    if len(window) > patience:
+        old = window.pop(0)
+        slow = active & ((old - f) <= ftol * patience * np.abs(f))
+        converged |= slow
+        active &= ~slow
+
+
 def _evaluate_starts(objective, x):
     """Cost and gradient at the starts, which must all be feasible."""
     f, g = objective.evaluate(x)
@@ -390,12 +401,7 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
                                               + sk[:, :, None] * Hy[:, None, :]))
         x, f, g = x_new, f_new, g_new
         nit[moved] += 1
-        best_window.append(f.copy())
-        if len(best_window) > patience:
-            old = best_window.pop(0)
-            slow = active & ((old - f) <= ftol * patience * np.abs(f))
-            converged |= slow
-            active &= ~slow
+        _stop_stalled(best_window, f, active, converged, ftol, patience)
         history.append(float(np.min(f)))
         if callback is not None:
             callback(it, f)
@@ -518,12 +524,16 @@ def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
     sigma = min(max(sigma0, lo), hi)
     Hs = H.copy()
     diag = np.einsum("ii->i", Hs)  # a writable view of the diagonal
+
+    def bisect(lo, hi):  # More and Sorensen's safeguard when Newton leaves the bracket
+        return max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
+
     for _ in range(maxit):
         diag[:] = base + sigma
         L, info = potrf(Hs, lower=1, clean=1)
         if info != 0:  # not positive definite: the shift is below -lambda_min
             lo = sigma
-            sigma = max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
+            sigma = bisect(lo, hi)
             continue
         p = potrs(L, -g, lower=1)[0]
         pnorm = math.sqrt(p @ p)
@@ -536,7 +546,7 @@ def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
         q = trtrs(L, p, lower=1)[0]
         trial = sigma + (pnorm * pnorm / (q @ q)) * (pnorm - delta) / delta
         if not lo < trial < hi:
-            trial = max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
+            trial = bisect(lo, hi)
         if hi - lo <= 1e-14 * max(hi, 1.0):
             break
         sigma = trial
@@ -673,12 +683,7 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         done = active & ((gnorm <= gtol * (1 + np.abs(f))) | (delta < 1e-12))
         converged |= done
         active &= ~done
-        window.append(f.copy())
-        if len(window) > patience:
-            old = window.pop(0)
-            slow = active & ((old - f) <= ftol * patience * np.abs(f))
-            converged |= slow
-            active &= ~slow
+        _stop_stalled(window, f, active, converged, ftol, patience)
         if it in prune:
             running = np.flatnonzero(active)
             keep = running[np.argsort(f[running], kind="stable")[:prune[it]]]
@@ -715,12 +720,7 @@ def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-1
         t = np.where(moved, 1.2 * np.maximum(step, 1e-300), t)
         x, f, g = x_new, f_new, g_new
         nit[moved] += 1
-        window.append(f.copy())
-        if len(window) > patience:
-            old = window.pop(0)
-            slow = active & ((old - f) <= ftol * patience * np.abs(f))
-            converged |= slow
-            active &= ~slow
+        _stop_stalled(window, f, active, converged, ftol, patience)
         history.append(float(np.min(f)))
         if callback is not None:
             callback(it, f)
