@@ -13,7 +13,7 @@ ratios: ``q = cost(fit) / cost(naive)`` and ``t = time(fit) / time(naive)``.  Th
 
 Then a throughput benchmark: cost-and-gradient evaluations per second for M = 5, N = 4
 and 32 parameter sets, one batched ``MultiTaskObjective.evaluate`` call against a loop
-of the naive function (best of several repeats each; bar: >= 20x).
+of the naive function, interleaved over 8 seconds (best over best; bar: >= 20x).
 
 Target sets are ``random_targets(M, seed=SET_SEED_BASE + j)`` (the fit method was tuned
 on seeds 0-7, so the benchmark uses others), the fit seed and the naive seed are ``j``.
@@ -88,7 +88,16 @@ def summary(rows, log=print):
     return out
 
 
-def throughput(M=5, N=4, K=32, repeats=15, log=print):
+def throughput(M=5, N=4, K=32, seconds=8.0, batched_per_round=10, log=print):
+    """Batched ``evaluate`` against the naive loop, interleaved for ``seconds``.
+
+    Each round times one naive loop over the K vectors and ``batched_per_round``
+    batched calls; the ratio is best over best (timeit's convention: the minimum is the
+    run least disturbed by the machine).  Interleaving over several seconds matters on
+    a shared VM whose speed drifts over seconds: 15 back-to-back repeats (0.4 s) could
+    catch the two sides in different speed phases.  The per-round ratios (each round's
+    naive time over its fastest batched call) are reported too, as a spread.
+    """
     targets = as_targets(random_targets(M, seed=SET_SEED_BASE))
     obj = MultiTaskObjective(targets, N, z_max=np.inf)
     X = random_starts(obj, K, np.random.default_rng(0))
@@ -96,23 +105,32 @@ def throughput(M=5, N=4, K=32, repeats=15, log=print):
     ref = [naive_cost_and_gradient(x, targets, N) for x in X]
     err = max(max(abs(c - r[0]) / abs(r[0]), np.max(np.abs(g - r[1])) / np.max(np.abs(r[1])))
               for c, g, r in zip(costs, grads, ref))
-    batched, naive = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        obj.evaluate(X)
-        batched.append(time.perf_counter() - t0)
+    batched, naive, rounds = [], [], []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end or len(naive) < 15:
         t0 = time.perf_counter()
         for x in X:
             naive_cost_and_gradient(x, targets, N)
         naive.append(time.perf_counter() - t0)
+        this_round = []
+        for _ in range(batched_per_round):
+            t0 = time.perf_counter()
+            obj.evaluate(X)
+            this_round.append(time.perf_counter() - t0)
+        batched.extend(this_round)
+        rounds.append(naive[-1] / min(this_round))
     b, n = min(batched), min(naive)
     res = {"M": M, "N": N, "K": K, "batched_evals_per_s": K / b, "naive_evals_per_s": K / n,
            "ratio": n / b, "max_relative_difference": float(err),
-           "batched_ms": 1e3 * b, "naive_ms": 1e3 * n}
+           "batched_ms": 1e3 * b, "naive_ms": 1e3 * n, "rounds": len(rounds),
+           "round_ratio_quantiles": [float(q) for q in np.quantile(rounds, [0, 0.1, 0.5, 0.9, 1])]}
+    qs = res["round_ratio_quantiles"]
     log(f"\nthroughput M={M} N={N} K={K}: batched {res['batched_evals_per_s']:.0f} evals/s "
         f"({res['batched_ms']:.2f} ms a batch), naive loop {res['naive_evals_per_s']:.0f} "
         f"evals/s ({res['naive_ms']:.1f} ms); ratio {res['ratio']:.1f}x (>= 20: "
-        f"{'PASS' if res['ratio'] >= 20 else 'FAIL'}); max relative difference {err:.1e}")
+        f"{'PASS' if res['ratio'] >= 20 else 'FAIL'}); max relative difference {err:.1e}\n"
+        f"  per-round ratios over {len(rounds)} rounds: min {qs[0]:.1f}, p10 {qs[1]:.1f}, "
+        f"median {qs[2]:.1f}, p90 {qs[3]:.1f}, max {qs[4]:.1f}")
     return res
 
 
@@ -123,6 +141,8 @@ def main(argv=None):
                    help="comma-separated MxN list")
     p.add_argument("--skip-quality", action="store_true")
     p.add_argument("--skip-throughput", action="store_true")
+    p.add_argument("--throughput-seconds", type=float, default=8.0,
+                   help="how long the throughput benchmark interleaves the two sides")
     p.add_argument("--json", metavar="PATH", help="write rows and summaries as JSON")
     args = p.parse_args(argv)
     configs = [tuple(int(v) for v in c.split("x")) for c in args.configs.split(",")]
@@ -133,7 +153,7 @@ def main(argv=None):
         report["rows"] = quality(configs, args.sets)
         report["summary"] = summary(report["rows"])
     if not args.skip_throughput:
-        report["throughput"] = throughput()
+        report["throughput"] = throughput(seconds=args.throughput_seconds)
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))

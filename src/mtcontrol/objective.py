@@ -240,42 +240,72 @@ CONSISTENCY_TOL = 1e-9
 def _eig_with_inverse(A):
     """Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``.
 
-    The condition number is the Frobenius one, ``||V||_F ||V^-1||_F`` (an upper bound
-    on the 2-norm one, and far cheaper than an SVD); it is ``inf`` where ``V`` is
-    numerically singular.
+    ``lam`` and ``V`` are complex; ``V^-1`` is returned as the transpose of the
+    C-contiguous ``inv(V^T)`` (the back transformation of the gradient multiplies by
+    ``V^-T``).  The condition number is the Frobenius one, ``||V||_F ||V^-1||_F`` (an
+    upper bound on the 2-norm one, and far cheaper than an SVD); it is ``inf`` where
+    ``V`` is numerically singular.
     """
     lam, V = np.linalg.eig(A)
+    # numpy returns real arrays when every eigenvalue is real; the callers view the
+    # complex ones as interleaved floats.
+    lam, V = lam.astype(complex, copy=False), V.astype(complex, copy=False)
+    VT = np.swapaxes(V, -1, -2)
     with np.errstate(all="ignore"):
         try:
-            Vinv = np.linalg.inv(V)
+            VinvT = np.linalg.inv(VT)
         except np.linalg.LinAlgError:
             # Some V is exactly singular (a defective matrix): invert one at a time.
-            flat_V = V.reshape((-1,) + V.shape[-2:])
-            flat = np.empty_like(flat_V)
-            for j, Vj in enumerate(flat_V):
+            flat_VT = VT.reshape((-1,) + V.shape[-2:])
+            flat = np.empty_like(flat_VT)
+            for j, VTj in enumerate(flat_VT):
                 try:
-                    flat[j] = np.linalg.inv(Vj)
+                    flat[j] = np.linalg.inv(VTj)
                 except np.linalg.LinAlgError:
                     flat[j] = np.nan
-            Vinv = flat.reshape(V.shape)
+            VinvT = flat.reshape(V.shape)
         # numpy's eigenvectors have unit norm, so ||V||_F^2 = N.
-        Vi = Vinv.view(float)
+        Vi = VinvT.view(float)
         cond = np.sqrt(V.shape[-1] * np.einsum("...ij,...ij->...", Vi, Vi))
-    return lam, V, Vinv, np.where(np.isfinite(cond), cond, np.inf)
+    return lam, V, np.swapaxes(VinvT, -1, -2), np.where(np.isfinite(cond), cond, np.inf)
 
 
-def _real_times(Z, R):
-    """``Z @ R`` for complex ``Z`` and real ``R``, with two real products."""
-    out = np.empty(np.broadcast_shapes(Z.shape[:-1], R.shape[:-2] + (1,)) + R.shape[-1:],
-                   dtype=complex)
-    out.real = Z.real @ R
-    out.imag = Z.imag @ R
+def _embed(R):
+    """The real matrix ``E`` (..., 2b, 2c) with ``Z.view(float) @ E = (Z @ R).view(float)``.
+
+    For complex ``R`` (..., b, c): row ``2j`` of ``E`` is row ``j`` of ``R`` and row
+    ``2j + 1`` that of ``1j * R``, both as interleaved real and imaginary parts.  A
+    complex product of stacks of tiny matrices is then one real product, several times
+    faster than numpy's complex one.
+    """
+    b, c = R.shape[-2:]
+    E = np.empty(R.shape[:-1] + (2, c), dtype=complex)
+    E[..., 0, :] = R
+    np.multiply(R, 1j, out=E[..., 1, :])
+    return E.view(float).reshape(R.shape[:-2] + (2 * b, 2 * c))
+
+
+def _times(Z, R):
+    """``Z @ R`` for complex stacks, through :func:`_embed`."""
+    return (np.ascontiguousarray(Z).view(float) @ _embed(R)).view(complex)
+
+
+def _real_part_right(R):
+    """The real ``F`` (..., 2b, c) with ``Z.view(float) @ F = Re(Z @ R)``."""
+    b, c = R.shape[-2:]
+    F = np.empty(R.shape[:-1] + (2, c))
+    F[..., 0, :] = R.real
+    np.negative(R.imag, out=F[..., 1, :])
+    return F.reshape(R.shape[:-2] + (2 * b, c))
+
+
+def _outer_sum(a, b, out=None):
+    """``a^T b`` for stacks whose first matrix dimension is small (``m`` or ``p``), as
+    a sum of outer products (cheaper than a product for stacks of tiny matrices)."""
+    out = np.multiply(a[..., 0, :, None], b[..., 0, None, :], out=out)
+    for j in range(1, a.shape[-2]):
+        out += a[..., j, :, None] * b[..., j, None, :]
     return out
-
-
-def _real_part_times(Z1, Z2):
-    """``Re(Z1 @ Z2)`` with two real products."""
-    return Z1.real @ Z2.real - Z1.imag @ Z2.imag
 
 
 def _consistent(h2, S12, S22):
@@ -290,6 +320,41 @@ def _consistent(h2, S12, S22):
     scale = h2 + np.abs(S22) + 2.0 * np.abs(S12)
     tol = CONSISTENCY_TOL * scale
     return (S22 >= -tol) & (S12 * S12 <= h2 * np.maximum(S22, 0.0) + tol * scale)
+
+
+@dataclass(frozen=True)
+class _ModalGroup:
+    """Targets of one state size ``n`` in their eigenbases, for a controller of order N.
+
+    ``A_i = U diag(mu) U^-1``: ``mu`` (G, n), ``b_i = U^-1 B_i`` (G, n, m) and
+    ``c_i = C_i U`` (G, p, n), for the targets ``tasks``.  The denominators of the
+    class docstring, ``[mu, lam]_a + lam_b`` ((n + N) x N: the Sylvester rows, then the
+    Lyapunov ones), are one real product of ``lam`` (as interleaved floats) with
+    ``pair_map``, plus ``shift`` (``mu_a`` in the Sylvester rows) -- exact sums, and much
+    cheaper than broadcasting for stacks of tiny matrices.
+    """
+
+    tasks: np.ndarray
+    mu: np.ndarray
+    b_i: np.ndarray
+    c_i: np.ndarray
+    pair_map: np.ndarray
+    shift: np.ndarray
+
+    @classmethod
+    def build(cls, tasks, mu, b_i, c_i, N):
+        G, n = mu.shape
+        pair_map = np.zeros((N, 2, n + N, N, 2))
+        for a in range(n + N):
+            for b in range(N):
+                for part in range(2):
+                    pair_map[b, part, a, b, part] += 1.0
+                    if a >= n:
+                        pair_map[a - n, part, a, b, part] += 1.0
+        shift = np.zeros((G, n + N, N), dtype=complex)
+        shift[:, :n, :] = mu[:, :, None]
+        return cls(np.asarray(tasks), mu, b_i, c_i,
+                   pair_map.reshape(2 * N, 2 * (n + N) * N), shift)
 
 
 class MultiTaskObjective:
@@ -346,10 +411,8 @@ class MultiTaskObjective:
         self._h2 = np.array([t.h2_squared for t in self.targets])
 
     def _modal_groups(self):
-        """Targets with well-conditioned eigenbases, stacked by state size.
-
-        Returns a list of ``(tasks, mu, b_i, c_i)`` (tasks an index array) and the
-        indices of the targets that always take the reference path.
+        """Targets with well-conditioned eigenbases as :class:`_ModalGroup` s (one per
+        state size), and the indices of the targets that always take the reference path.
         """
         by_size, slow = {}, []
         for i, t in enumerate(self.targets):
@@ -358,11 +421,8 @@ class MultiTaskObjective:
                 by_size.setdefault(t.A.shape[0], []).append((i, mu, Uinv @ t.B, t.C @ U))
             else:
                 slow.append(i)
-        groups = []
-        for items in by_size.values():
-            tasks = np.array([it[0] for it in items])
-            groups.append((tasks, np.stack([it[1] for it in items]),
-                           np.stack([it[2] for it in items]), np.stack([it[3] for it in items])))
+        groups = [_ModalGroup.build(*(np.stack(field) for field in zip(*items)), self.N)
+                  for items in by_size.values()]
         return groups, np.array(slow, dtype=int)
 
     # -- coordinates -----------------------------------------------------------------
@@ -441,7 +501,7 @@ class MultiTaskObjective:
         W, B, C, z = self.unpack(thetas)
         D = sigmoid(z)
         A_L = D[..., :, None] * W[:, None]                         # (K, M, N, N)
-        A_L -= np.eye(N)
+        A_L.reshape(A_L.shape[:-2] + (N * N,))[..., ::N + 1] -= 1.0  # the diagonal
         lam, V, Vinv, cond = _eig_with_inverse(A_L)
         feasible = finite & np.all(lam.real.max(axis=-1) < -HURWITZ_MARGIN, axis=1)
         slow = cond >= EIG_COND_LIMIT
@@ -463,16 +523,19 @@ class MultiTaskObjective:
         task = np.where(feasible[:, None], self._h2 - 2.0 * S12 + S22, np.inf)
         costs = np.where(feasible, np.where(feasible[:, None], task, 0.0) @ self.weights,
                          np.inf)
-        wG = G * (2.0 * self.weights)[:, None, None]
-        gW = np.sum(D[..., None] * wG, axis=1)
-        gz = np.sum(wG * W[:, None], axis=-1) * (D * (1.0 - D))
+        w2 = 2.0 * self.weights
+        grads = np.empty((K, self.n_params))
+        gW, gB, gC, gz = (g.reshape((K,) + shape) for g, shape in zip(
+            np.split(grads, self._split, axis=1), ((N, N), B.shape[1:], C.shape[1:], (self.M, N))))
+        np.einsum("kia,kiab->kab", D * w2[:, None], G, out=gW)
+        np.einsum("kiab,kab->kia", G, W, out=gz)
+        gz *= w2[:, None] * D * (1.0 - D)
         if not np.isinf(self.z_max):
             gz *= 1.0 - (z / self.z_max) ** 2
-        gB = np.einsum("kimn,i->kmn", dB, 2.0 * self.weights)
-        gC = np.einsum("kimn,i->kmn", dC, 2.0 * self.weights)
-        grads = np.concatenate([gW.reshape(K, -1), gB.reshape(K, -1), gC.reshape(K, -1),
-                                gz.reshape(K, -1)], axis=1)
-        grads[~feasible] = np.nan
+        np.einsum("kimn,i->kmn", dB, w2, out=gB)
+        np.einsum("kimn,i->kmn", dC, w2, out=gC)
+        if not feasible.all():
+            grads[~feasible] = np.nan
         return costs, grads, task, C
 
     def _optimal_output(self, feasible, slow, lam, V, Vinv, A_L, B):
@@ -488,19 +551,18 @@ class MultiTaskObjective:
         sum_CP12 = np.zeros((K, self.p, N))
         rows = np.flatnonzero(feasible)
         with np.errstate(all="ignore"):
-            for tasks, mu, b_i, c_i in self._groups:
-                sel = np.ix_(rows, tasks)
-                Vs, lams = V[sel], lam[sel]
-                b = _real_times(Vinv[sel], B[rows][:, None])
-                bT = np.swapaxes(b, -1, -2)
-                VT = np.swapaxes(Vs, -1, -2)
-                X = (b @ bT) / -(lams[..., :, None] + lams[..., None, :])
-                X12 = (b_i[None] @ bT) / -(mu[None, :, :, None] + lams[..., None, :])
-                P22 = _real_part_times(Vs @ X, VT)
-                CP12 = _real_part_times(c_i[None] @ X12, VT)
-                ok = ~slow[sel]
-                sum_P22[rows] += np.einsum("g,kg,kgab->kab", w[tasks], ok, P22)
-                sum_CP12[rows] += np.einsum("g,kg,kgab->kab", w[tasks], ok, CP12)
+            for group in self._groups:
+                sel = np.ix_(rows, group.tasks)
+                Vs, n = V[sel], group.mu.shape[-1]
+                _, X_all, _ = self._controllability_terms(group, lam[sel], Vinv[sel], B[rows])
+                c_i = np.broadcast_to(group.c_i, Vs.shape[:2] + group.c_i.shape[1:])
+                # [C_i P12; P22] = Re([c_i X12; V X] V^T)
+                T = np.concatenate([_times(c_i, X_all[..., :n, :]), _times(Vs, X_all[..., n:, :])],
+                                   axis=-2)
+                CP = T.view(float) @ _real_part_right(np.swapaxes(Vs, -1, -2))
+                ok = ~slow[sel] * w[group.tasks]
+                sum_CP12[rows] += np.einsum("kg,kgab->kab", ok, CP[..., :self.p, :])
+                sum_P22[rows] += np.einsum("kg,kgab->kab", ok, CP[..., self.p:, :])
         for k, i in zip(*np.nonzero(slow & feasible[:, None])):
             t = self.targets[i]
             P12 = scipy.linalg.solve_sylvester(t.A, A_L[k, i].T, -t.B @ B[k].T)
@@ -525,7 +587,7 @@ class MultiTaskObjective:
         K, M, N = lam.shape
         rows = np.flatnonzero(feasible)
         with np.errstate(all="ignore"):
-            if rows.size == K and len(self._groups) == 1 and self._groups[0][0].size == M:
+            if rows.size == K and len(self._groups) == 1 and self._groups[0].tasks.size == M:
                 # The common case: one group with every task, every row: no copies.
                 return self._group_terms(self._groups[0], lam, V, Vinv, B, C)
             S12, S22 = np.zeros((K, M)), np.zeros((K, M))
@@ -533,11 +595,36 @@ class MultiTaskObjective:
             dB = np.zeros((K, M) + B.shape[1:])
             dC = np.zeros((K, M) + C.shape[1:])
             for group in self._groups:
-                sel = np.ix_(rows, group[0])
+                sel = np.ix_(rows, group.tasks)
                 out = self._group_terms(group, lam[sel], V[sel], Vinv[sel], B[rows], C[rows])
                 for arr, val in zip((S12, S22, G, dB, dC), out):
                     arr[sel] = val
         return S12, S22, G, dB, dC
+
+    @staticmethod
+    def _controllability_terms(group, lam, Vinv, B, out=None):
+        """The controllability side of a group's terms in the eigenbases.
+
+        ``lam`` (K, G, N), ``Vinv`` (K, G, N, N), ``B`` (K, N, m).  Returns the rows
+        ``rb = [b_i^T, b^T]`` (K, G, m, n + N) with ``b = V^-1 B``, the stacked
+        ``X_all = [X12; X]`` (K, G, n + N, N) of the class docstring (written into
+        ``out`` if given), and ``neg_inv = -1 / ([mu, lam]_a + lam_b)``, same shape.
+        """
+        N, lead = lam.shape[-1], lam.shape[:-1]
+        n, m = group.mu.shape[-1], B.shape[-1]
+        den = (np.ascontiguousarray(lam).view(float) @ group.pair_map).view(complex)
+        den = den.reshape(lead + (n + N, N))
+        den += group.shift
+        neg_inv = np.divide(-1.0, den, out=den)
+        rb = np.empty(lead + (m, n + N), dtype=complex)
+        rb[..., :n] = np.swapaxes(group.b_i, -1, -2)
+        # b^T = B^T V^-T: a real factor times a complex one is one real product with
+        # the complex factor's float view.
+        VinvT = np.ascontiguousarray(np.swapaxes(Vinv, -1, -2))
+        rb[..., n:] = (np.swapaxes(B, -1, -2)[:, None] @ VinvT.view(float)).view(complex)
+        X_all = _outer_sum(rb, rb[..., n:], out=out)
+        X_all *= neg_inv
+        return rb, X_all, neg_inv
 
     @staticmethod
     def _group_terms(group, lam, V, Vinv, B, C):
@@ -547,40 +634,28 @@ class MultiTaskObjective:
         Returns ``S12 = tr(C_i P12 C^T)``, ``S22 = tr(C P22 C^T)`` (K, G) and ``G``,
         ``dB = Q12^T B_i + Q22 B``, ``dC = C P22 - C_i P12`` (see the class docstring).
         """
-        _, mu, b_i, c_i = group
-        # Products with a real factor are done in real arithmetic (much faster for stacks
-        # of tiny matrices than complex products).
-        b = _real_times(Vinv, B[:, None])                         # (K, G, N, m)
-        c = np.swapaxes(_real_times(np.swapaxes(V, -1, -2), np.swapaxes(C, -1, -2)[:, None]),
-                        -1, -2)                                   # (K, G, p, N)
-        bT = np.swapaxes(b, -1, -2)
-        cTc = np.swapaxes(c, -1, -2) @ c                          # (K, G, N, N)
-        inv_sum = 1.0 / (lam[..., :, None] + lam[..., None, :])
-        inv_mix = 1.0 / (mu[None, :, :, None] + lam[..., None, :])  # (K, G, n, N)
-        X = (b @ bT) * -inv_sum
-        Y = cTc * -inv_sum
-        X12 = (b_i[None] @ bT) * -inv_mix
-        ciTc = np.swapaxes(c_i, -1, -2)[None] @ c                 # (K, G, n, N)
-        Y12T = np.swapaxes(ciTc * inv_mix, -1, -2)
-        S12 = np.sum((X12 * ciTc).real, axis=(-2, -1))
-        S22 = np.sum((X * cTc).real, axis=(-2, -1))
-        # One product gives [[Ghat, dBhat], [dChat, *]] (class docstring):
-        #   [[Y12^T, Y], [-c_i, c]] @ [[X12, b_i], [X, b]].
-        N = V.shape[-1]
-        lead = X.shape[:-2]
-        left_f = np.concatenate(
-            [np.concatenate([Y12T, Y], axis=-1),
-             np.concatenate([np.broadcast_to(-c_i, lead + c_i.shape[-2:]), c], axis=-1)],
-            axis=-2)
-        right_f = np.concatenate(
-            [np.concatenate([X12, np.broadcast_to(b_i, lead + b_i.shape[-2:])], axis=-1),
-             np.concatenate([X, b], axis=-1)], axis=-2)
-        prod = left_f @ right_f
-        # G and dB share the left factor V^-T, dC and G the right factor V^T.
-        right = prod[..., :N] @ np.swapaxes(V, -1, -2)
-        left = np.concatenate([right[..., :N, :], prod[..., :N, N:]], axis=-1)
-        left = _real_part_times(np.swapaxes(Vinv, -1, -2), left)
-        return S12, S22, left[..., :N], left[..., N:], right[..., N:, :].real
+        N, lead = lam.shape[-1], lam.shape[:-1]
+        n, m, p = group.mu.shape[-1], B.shape[-1], C.shape[-2]
+        # right = [[X12, b_i], [X, b]], left = [[Y12^T, Y], [-c_i, c]]: their product is
+        # [[Ghat, dBhat], [dChat, *]] (class docstring).
+        right = np.empty(lead + (n + N, N + m), dtype=complex)
+        rb, X_all, neg_inv = MultiTaskObjective._controllability_terms(
+            group, lam, Vinv, B, out=right[..., :N])
+        right[..., N:] = np.swapaxes(rb, -1, -2)
+        left = np.empty(lead + (N + p, n + N), dtype=complex)
+        rc = left[..., N:, :]
+        rc[..., :n] = -group.c_i
+        rc[..., n:] = (C[:, None] @ np.ascontiguousarray(V).view(float)).view(complex)
+        Y_raw = _outer_sum(rc, rc[..., n:])                       # [-c_i^T c; c^T c]
+        # [Y12; Y] = Y_raw * neg_inv, and Y is symmetric: the top rows of left.
+        np.multiply(Y_raw, neg_inv, out=np.swapaxes(left[..., :N, :], -1, -2))
+        t = np.einsum("...ab,...ab->...a", X_all, Y_raw).real
+        S12, S22 = -t[..., :n].sum(axis=-1), t[..., n:].sum(axis=-1)
+        prod = _times(left, right)
+        # G and dB share the left factor V^-T, G and dC the right factor V^T.
+        prod[..., :N, :] = _times(np.swapaxes(Vinv, -1, -2), prod[..., :N, :])
+        GdC = prod[..., :N].view(float) @ _real_part_right(np.swapaxes(V, -1, -2))
+        return S12, S22, GdC[..., :N, :], prod[..., :N, N:].real, GdC[..., N:, :]
 
     def _reference_terms(self, i, A_L, B, C):
         """One task's terms with SciPy's Schur-based solvers (the fallback)."""
