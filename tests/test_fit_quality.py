@@ -277,6 +277,7 @@ def test_budget_and_schedule():
     assert [k for _, k in schedule] == [16, 8, 4, 2]
     assert [i for i, _ in schedule] == sorted(i for i, _ in schedule)
     assert halving_schedule(2, 100) == [] and halving_schedule(3, 100) == [(20, 2)]
+    assert halving_schedule(24, 800, (0.1, 0.25, 0.4, 0.6)) == [(80, 12), (200, 6), (320, 3), (480, 2)]
 
 
 def test_structured_start_is_the_theorem_3_construction():

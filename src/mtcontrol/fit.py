@@ -850,7 +850,7 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
     ``N``      ``restarts``                                ``maxiter``
     =========  ==========================================  ======================
     1, 2       32                                          600
-    3, 4       8 (M <= 6), 12 (M <= 8), 16                 600, 800, 700
+    3, 4       8 (M <= 6), 24 (M <= 8), 16                 600, 800, 700
     5, 6       6                                           500
     >= 7       4                                           400
     =========  ==========================================  ======================
@@ -862,22 +862,32 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
     budgets for (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded target
     sets so that a fit takes at most about 1/20 of the naive multistart's time
     (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
+    With more than 16 starts :func:`fit` makes the first halving cut after 10 % of the
+    iterations instead of 20 %: for (8, 4), 24 starts cut early cost about what 16 cost
+    with the later cuts, and remove most of the sets where 12 starts all missed the
+    naive multistart's basin (44 sets: worst q 4.2 -> 1.9, 90th percentile 1.13 -> 0.82).
     """
     if N <= 2:
         return 32, 600
     if N <= 4:
         if M <= 6:
             return 8, 600
-        return (12, 800) if M <= 8 else (16, 700)
+        return (24, 800) if M <= 8 else (16, 700)
     return (6, 500) if N <= 6 else (4, 400)
 
 
-def halving_schedule(restarts: int, maxiter: int) -> list[tuple[int, int]]:
-    """Successive halving: after 20, 35, 50 and 70 % of ``maxiter`` the running starts are
-    cut to the best half, never below 2 (``(iteration, keep)`` pairs for
-    :func:`batch_trust_region`)."""
+#: Fractions of ``maxiter`` after which :func:`halving_schedule` cuts, by default and, in
+#: :func:`fit`, with more than 16 starts.
+HALVING_CUTS = (0.2, 0.35, 0.5, 0.7)
+EARLY_HALVING_CUTS = (0.1, 0.25, 0.4, 0.6)
+
+
+def halving_schedule(restarts: int, maxiter: int, cuts=HALVING_CUTS) -> list[tuple[int, int]]:
+    """Successive halving: after each fraction ``cuts`` of ``maxiter`` (20, 35, 50 and
+    70 % by default) the running starts are cut to the best half, never below 2
+    (``(iteration, keep)`` pairs for :func:`batch_trust_region`)."""
     schedule, keep = [], restarts
-    for frac in (0.2, 0.35, 0.5, 0.7):
+    for frac in cuts:
         if keep <= 2:
             break
         keep = max(2, keep // 2)
@@ -968,7 +978,10 @@ def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
     info = {"restarts": restarts, "maxiter": maxiter}
     with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
         if method == "multistart":
-            schedule = halving_schedule(len(x0), maxiter)
+            # Many starts are cheap to screen early; a few need the time to separate
+            # (benchmarks/RESULTS.md, issue-4 section 4).
+            cuts = EARLY_HALVING_CUTS if len(x0) > 16 else HALVING_CUTS
+            schedule = halving_schedule(len(x0), maxiter, cuts)
             view = SinhCoordinates(objective)
             run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
                                      prune=schedule, scaled=False, callback=callback)
