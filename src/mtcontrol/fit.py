@@ -862,10 +862,11 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
     budgets for (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded target
     sets so that a fit takes at most about 1/20 of the naive multistart's time
     (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
-    With more than 16 starts :func:`fit` makes the first halving cut after 10 % of the
-    iterations instead of 20 %: for (8, 4), 24 starts cut early cost about what 16 cost
-    with the later cuts, and remove most of the sets where 12 starts all missed the
-    naive multistart's basin (44 sets: worst q 4.2 -> 1.9, 90th percentile 1.13 -> 0.82).
+    With more than 16 starts and ``N > 2`` :func:`fit` makes the first halving cut after
+    10 % of the iterations instead of 20 %: for (8, 4), 24 starts cut early cost about
+    what 16 cost with the later cuts, and remove most of the sets where 12 starts all
+    missed the naive multistart's basin (44 sets: worst q 4.2 -> 1.9, 90th percentile
+    1.13 -> 0.82).  For ``N <= 2`` early cuts made the median q worse.
     """
     if N <= 2:
         return 32, 600
@@ -877,7 +878,7 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
 
 
 #: Fractions of ``maxiter`` after which :func:`halving_schedule` cuts, by default and, in
-#: :func:`fit`, with more than 16 starts.
+#: :func:`fit`, with more than 16 starts and ``N > 2``.
 HALVING_CUTS = (0.2, 0.35, 0.5, 0.7)
 EARLY_HALVING_CUTS = (0.1, 0.25, 0.4, 0.6)
 
@@ -978,9 +979,10 @@ def fit(targets, N, *, seed=0, method="multistart", maxiter=None, restarts=None,
     info = {"restarts": restarts, "maxiter": maxiter}
     with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
         if method == "multistart":
-            # Many starts are cheap to screen early; a few need the time to separate
-            # (benchmarks/RESULTS.md, issue-4 section 4).
-            cuts = EARLY_HALVING_CUTS if len(x0) > 16 else HALVING_CUTS
+            # Many starts are cheap to screen early; a few need the time to separate, and
+            # so do the genuinely different local minima of N <= 2 (benchmarks/RESULTS.md,
+            # issue-4 section 4).
+            cuts = EARLY_HALVING_CUTS if len(x0) > 16 and N > 2 else HALVING_CUTS
             schedule = halving_schedule(len(x0), maxiter, cuts)
             view = SinhCoordinates(objective)
             run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
