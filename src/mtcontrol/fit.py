@@ -850,7 +850,7 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
     ``N``      ``restarts``                                ``maxiter``
     =========  ==========================================  ======================
     1, 2       32                                          600
-    3, 4       8 (M <= 6), 24 (M <= 8), 16                 600, 800, 700
+    3, 4       8 (M <= 6), 20 (M <= 8), 16                 600, 800, 700
     5, 6       6                                           500
     >= 7       4                                           400
     =========  ==========================================  ======================
@@ -863,17 +863,17 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
     sets so that a fit takes at most about 1/20 of the naive multistart's time
     (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
     With more than 16 starts and ``N > 2`` :func:`fit` makes the first halving cut after
-    10 % of the iterations instead of 20 %: for (8, 4), 24 starts cut early cost about
-    what 16 cost with the later cuts, and remove most of the sets where 12 starts all
-    missed the naive multistart's basin (44 sets: worst q 4.2 -> 1.9, 90th percentile
-    1.13 -> 0.82).  For ``N <= 2`` early cuts made the median q worse.
+    10 % of the iterations instead of 20 %: for (8, 4), 20 starts cut early cost about
+    what 12 to 16 cost with the later cuts, and remove most of the sets where 12 starts
+    all missed the naive multistart's basin (32 benchmark sets: 90th percentile of q
+    2.05 -> 0.92, worst 4.2 -> 1.3).  For ``N <= 2`` early cuts made the median q worse.
     """
     if N <= 2:
         return 32, 600
     if N <= 4:
         if M <= 6:
             return 8, 600
-        return (24, 800) if M <= 8 else (16, 700)
+        return (20, 800) if M <= 8 else (16, 700)
     return (6, 500) if N <= 6 else (4, 400)
 
 
