@@ -19,10 +19,11 @@ Target sets are ``random_targets(M, seed=SET_SEED_BASE + j)`` (the fit method wa
 on seeds 0-7, so the benchmark uses others), the fit seed and the naive seed are ``j``.
 Run single-threaded for stable timings::
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/fit_quality.py --sets 4
+    OPENBLAS_NUM_THREADS=1 python benchmarks/fit_quality.py --sets 16
 
-``--sets`` sets per (M, N) (the naive baseline takes 0.5-2 minutes a set, so 4 sets of
-the four configurations take about 15 minutes); ``--json`` writes every row.
+``--sets`` sets per (M, N) (the naive baseline takes 10-60 s a set, so 16 sets of the
+four configurations take about 34 minutes; the recorded figures in
+``benchmarks/RESULTS.md`` use 16); ``--json`` writes every row.
 """
 
 from __future__ import annotations
