@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 import mtcontrol.objective as objective_module
 from mtcontrol.activation import sigmoid
-from mtcontrol.fit import (SinhCoordinates, _subproblem_steps, _trust_region_step_cholesky,
+from mtcontrol.fit import (EARLY_HALVING_CUTS, HALVING_CUTS, SinhCoordinates,
+                           _subproblem_steps, _trust_region_step_cholesky,
                            _trust_region_steps, batch_trust_region, default_budget, fd_hessian,
                            fit, halving_schedule, random_starts, structured_starts)
 from mtcontrol.objective import (MultiTaskObjective, ProjectedObjective, _consistent,
@@ -277,7 +278,17 @@ def test_budget_and_schedule():
     assert [k for _, k in schedule] == [16, 8, 4, 2]
     assert [i for i, _ in schedule] == sorted(i for i, _ in schedule)
     assert halving_schedule(2, 100) == [] and halving_schedule(3, 100) == [(20, 2)]
-    assert halving_schedule(24, 800, (0.1, 0.25, 0.4, 0.6)) == [(80, 12), (200, 6), (320, 3), (480, 2)]
+    assert halving_schedule(24, 800, EARLY_HALVING_CUTS) == [(80, 12), (200, 6), (320, 3),
+                                                             (480, 2)]
+
+
+def test_fit_cuts_many_starts_early_for_n_above_2():
+    targets = random_targets(3, seed=4)
+    for N, cuts in ((3, EARLY_HALVING_CUTS), (2, HALVING_CUTS)):
+        res = fit(targets, N, restarts=18, maxiter=40)
+        assert res.info["schedule"] == halving_schedule(18, 40, cuts)
+    res = fit(targets, 3, restarts=16, maxiter=40)
+    assert res.info["schedule"] == halving_schedule(16, 40, HALVING_CUTS)
 
 
 def test_structured_start_is_the_theorem_3_construction():
