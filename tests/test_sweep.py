@@ -248,7 +248,7 @@ def cli(out, *extra):
 
 def test_a_sweep_killed_midway_resumes_to_the_rows_of_a_clean_run(tmp_path):
     tasks = figure_tasks(["fig3"], **CLI_TASKS)
-    clean = run_sweep(tasks, tmp_path / "clean", workers=0)
+    run_sweep(tasks, tmp_path / "clean", workers=0)
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     proc = subprocess.Popen(cli(out, "--workers", "0"), stdout=subprocess.DEVNULL,
