@@ -554,7 +554,8 @@ class MultiTaskObjective:
             for group in self._groups:
                 sel = np.ix_(rows, group.tasks)
                 Vs, n = V[sel], group.mu.shape[-1]
-                _, X_all, _ = self._controllability_terms(group, lam[sel], Vinv[sel], B[rows])
+                VinvT = np.ascontiguousarray(np.swapaxes(Vinv[sel], -1, -2))
+                _, X_all, _ = self._controllability_terms(group, lam[sel], VinvT, B[rows])
                 c_i = np.broadcast_to(group.c_i, Vs.shape[:2] + group.c_i.shape[1:])
                 # [C_i P12; P22] = Re([c_i X12; V X] V^T)
                 T = np.concatenate([_times(c_i, X_all[..., :n, :]), _times(Vs, X_all[..., n:, :])],
@@ -602,13 +603,13 @@ class MultiTaskObjective:
         return S12, S22, G, dB, dC
 
     @staticmethod
-    def _controllability_terms(group, lam, Vinv, B, out=None):
+    def _controllability_terms(group, lam, VinvT, B, out=None):
         """The controllability side of a group's terms in the eigenbases.
 
-        ``lam`` (K, G, N), ``Vinv`` (K, G, N, N), ``B`` (K, N, m).  Returns the rows
-        ``rb = [b_i^T, b^T]`` (K, G, m, n + N) with ``b = V^-1 B``, the stacked
-        ``X_all = [X12; X]`` (K, G, n + N, N) of the class docstring (written into
-        ``out`` if given), and ``neg_inv = -1 / ([mu, lam]_a + lam_b)``, same shape.
+        ``lam`` (K, G, N), ``VinvT = V^-T`` (K, G, N, N, C-contiguous), ``B`` (K, N, m).
+        Returns the rows ``rb = [b_i^T, b^T]`` (K, G, m, n + N) with ``b = V^-1 B``, the
+        stacked ``X_all = [X12; X]`` (K, G, n + N, N) of the class docstring (written
+        into ``out`` if given), and ``neg_inv = -1 / ([mu, lam]_a + lam_b)``, same shape.
         """
         N, lead = lam.shape[-1], lam.shape[:-1]
         n, m = group.mu.shape[-1], B.shape[-1]
@@ -620,7 +621,6 @@ class MultiTaskObjective:
         rb[..., :n] = np.swapaxes(group.b_i, -1, -2)
         # b^T = B^T V^-T: a real factor times a complex one is one real product with
         # the complex factor's float view.
-        VinvT = np.ascontiguousarray(np.swapaxes(Vinv, -1, -2))
         rb[..., n:] = (np.swapaxes(B, -1, -2)[:, None] @ VinvT.view(float)).view(complex)
         X_all = _outer_sum(rb, rb[..., n:], out=out)
         X_all *= neg_inv
@@ -638,9 +638,11 @@ class MultiTaskObjective:
         n, m, p = group.mu.shape[-1], B.shape[-1], C.shape[-2]
         # right = [[X12, b_i], [X, b]], left = [[Y12^T, Y], [-c_i, c]]: their product is
         # [[Ghat, dBhat], [dChat, *]] (class docstring).
+        # V^-T is C-contiguous as _eig_with_inverse returns it (a copy only for subsets).
+        VinvT = np.ascontiguousarray(np.swapaxes(Vinv, -1, -2))
         right = np.empty(lead + (n + N, N + m), dtype=complex)
         rb, X_all, neg_inv = MultiTaskObjective._controllability_terms(
-            group, lam, Vinv, B, out=right[..., :N])
+            group, lam, VinvT, B, out=right[..., :N])
         right[..., N:] = np.swapaxes(rb, -1, -2)
         left = np.empty(lead + (N + p, n + N), dtype=complex)
         rc = left[..., N:, :]
@@ -653,7 +655,7 @@ class MultiTaskObjective:
         S12, S22 = -t[..., :n].sum(axis=-1), t[..., n:].sum(axis=-1)
         prod = _times(left, right)
         # G and dB share the left factor V^-T, G and dC the right factor V^T.
-        prod[..., :N, :] = _times(np.swapaxes(Vinv, -1, -2), prod[..., :N, :])
+        prod[..., :N, :] = _times(VinvT, prod[..., :N, :])
         GdC = prod[..., :N].view(float) @ _real_part_right(np.swapaxes(V, -1, -2))
         return S12, S22, GdC[..., :N, :], prod[..., :N, N:].real, GdC[..., N:, :]
 
