@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from mtcontrol import adapt, fit
-from mtcontrol.adapt import AdaptResult, BiasObjective
+from mtcontrol.adaptation import BiasObjective
+from mtcontrol.results import AdaptResult
 from mtcontrol.cli import main
-from mtcontrol.fit import batch_trust_region
+from mtcontrol.optimize import batch_trust_region
 from mtcontrol.io import save_targets
 from mtcontrol.objective import cost_and_gradient
 from mtcontrol.targets import h2_norm_squared, random_targets
@@ -28,7 +29,7 @@ def dense_best(result, target, n_axis):
     problem = BiasObjective(result.controller, target, z_max=result.z_max)
     axis = np.linspace(-0.97 * result.z_max, 0.97 * result.z_max, n_axis)
     Z = np.stack(np.meshgrid(*([axis] * result.N), indexing="ij"), -1).reshape(-1, result.N)
-    X = problem.objective.zeta_for(Z)
+    X = problem.objective.zeta_from_z(Z)
     costs, _ = problem.evaluate(X)
     ok = np.flatnonzero(np.isfinite(costs))
     top = ok[np.argsort(costs[ok])[:40]]

@@ -6,15 +6,15 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 from scipy.integrate import quad
 from scipy.optimize import minimize_scalar
 
 from mtcontrol import fit, random_targets
-from mtcontrol.bounds import (RHO_STAR, _l1_terms, balanced_realization, hinf_norm,
-                              impulse_lower_bound, impulse_peak_error, l1_error,
-                              parallel_system, scalar_l1_lower_bound, trivial_bound,
+from mtcontrol.bounds import (RHO_STAR, _l1_terms, impulse_lower_bound, impulse_peak_error,
+                              l1_error, parallel_system, scalar_l1_lower_bound, trivial_bound,
                               upper_bound)
+from mtcontrol.lti import balanced_realization, hinf_norm
 from mtcontrol.cli import main
 from mtcontrol.objective import cost_and_gradient
 from mtcontrol.targets import as_targets, h2_norm_squared
@@ -323,11 +323,12 @@ def scalar(a, r):
 
 @settings(max_examples=30, deadline=None)
 @given(rate, pos, rate, st.floats(-20.0, 20.0))
+@example(a=1.0, ri=2.0, x=2.0, r=5e-324)  # r / ri underflows to 0: no crossing
 def test_l1_error_matches_quadrature_split_at_the_crossing(a, ri, x, r):
     a, x = -a, -x
     f = lambda t: abs(ri * math.exp(a * t) - r * math.exp(x * t))  # noqa: E731
     points = []
-    if r > 0 and a != x and 0 < math.log(r / ri) / (a - x) < math.inf:
+    if r / ri > 0 and a != x and 0 < math.log(r / ri) / (a - x) < math.inf:
         points = [math.log(r / ri) / (a - x)]
     edges = [0.0] + points + [math.inf]
     numeric = sum(quad(f, lo, hi, epsabs=1e-13, epsrel=1e-12, limit=200)[0]

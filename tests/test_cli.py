@@ -3,7 +3,7 @@ import json
 import pytest
 
 from mtcontrol.cli import COMMANDS, main
-from mtcontrol.fit import FitResult
+from mtcontrol.results import FitResult
 from mtcontrol.io import load_targets, save_targets
 from mtcontrol.targets import random_targets
 

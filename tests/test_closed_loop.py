@@ -8,13 +8,16 @@ from hypothesis import given, settings, strategies as st
 
 from mtcontrol import fit
 from mtcontrol.activation import logit
-from mtcontrol.closed_loop import (ClosedLoopObjective, _kron_sum, _solve_kron,
-                                   feedback_loop, fit_closed_loop, impulse_response,
-                                   loop_errors, loops, neural_loop,
-                                   nonlinear_impulse_response, simulate_switching,
-                                   spectral_abscissa)
+from mtcontrol.closed_loop_fit import fit_closed_loop
+from mtcontrol.closed_loop_objective import ClosedLoopObjective
+from mtcontrol.loops import feedback_loop, loop_errors, loops, neural_loop
+from mtcontrol.lti import impulse_response, spectral_abscissa
+from mtcontrol.lti import kron_sum as _kron_sum
+from mtcontrol.lti import solve_kron as _solve_kron
+from mtcontrol.simulation import nonlinear_impulse_response, simulate_switching
 from mtcontrol.controller import NeuralController
-from mtcontrol.fit import FitResult, random_starts
+from mtcontrol.results import FitResult
+from mtcontrol.starts import random_starts
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
 from mtcontrol.targets import random_targets
 
@@ -230,8 +233,8 @@ def test_shifted_and_barrier_gradients(shift, barrier):
 def test_closed_loop_cost_is_the_loops_h2_error():
     obj = pendulum_pair(None)
     x = stabilizing_theta(obj, D=0.5)
-    x[-2:] = obj.zeta_for(logit(np.array([0.55, 0.45])))    # perturb task 1's gains
-    costs, _, task = obj.evaluate(x[None], return_task_costs=True)
+    x[-2:] = obj.zeta_from_z(logit(np.array([0.55, 0.45])))    # perturb task 1's gains
+    costs, _, task = obj.evaluate_tasks(x[None])
     W, B, C, z = obj.unpack(x)
     result = FitResult(0.0, np.zeros(2), NeuralController(W, B, C), z, obj.targets,
                        np.ones(2), obj.z_max, "test", 0, True, "", 0, 0.0)

@@ -4,7 +4,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from mtcontrol.activation import sigmoid, softplus
-from mtcontrol.controller import EquilibriumError, NeuralController
+from mtcontrol.controller import NeuralController
+from mtcontrol.exceptions import EquilibriumError
 
 from conftest import stable_W
 
@@ -32,7 +33,8 @@ def test_equilibrium_newton_finds_the_theorem1_point(N, seed):
     W = stable_W(rng, N)
     ctrl = NeuralController(W, np.ones((N, 1)), np.ones((1, N)))
     d, x_eq = ctrl.bias_for(rng.uniform(0.05, 0.95, N))
-    x, info = ctrl.equilibrium(d, full_output=True)
+    info = ctrl.equilibrium_info(d)
+    x = info.x
     assert info.residual < 1e-10
     np.testing.assert_allclose(x, x_eq, atol=1e-9)
 
@@ -43,7 +45,8 @@ def test_equilibrium_fallback_and_failure():
     with pytest.raises(EquilibriumError, match="no equilibrium"):
         ctrl.equilibrium(np.array([0.0]))
     # With d very negative two equilibria exist; the one found is a true fixed point.
-    x, info = ctrl.equilibrium(np.array([-5.0]), full_output=True)
+    info = ctrl.equilibrium_info(np.array([-5.0]))
+    x = info.x
     assert abs(x[0] - softplus(2 * x[0] - 5.0)) < 1e-10
     assert info.method in ("newton", "damped-iteration")
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from mtcontrol.cli import main
-from mtcontrol.cli.demo import report, run_demo
-from mtcontrol.fit import FitResult
+from mtcontrol.cli.demo import report
+from mtcontrol.demo import run_demo
+from mtcontrol.results import FitResult
 from mtcontrol.plants import PLANT_NAMES
 
 
@@ -67,4 +68,4 @@ def test_demo_cli_rejects_bad_arguments(capsys, tmp_path):
     assert main(["demo", "--out", str(tmp_path), "--order", "0"]) == 2
     assert "--order must be a positive integer" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path), "--z-max", "-1"]) == 2
-    assert "--z-max must be positive" in capsys.readouterr().err
+    assert "--z-max must be a positive number" in capsys.readouterr().err

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import mtcontrol
-from mtcontrol.fit import FitResult, fit
+from mtcontrol import fit
+from mtcontrol.results import FitResult
 from mtcontrol.targets import h2_norm_squared, random_targets
 
 
@@ -71,7 +72,7 @@ def test_save_and_load_round_trip(tmp_path, result):
     with pytest.raises(ValueError, match="version 99"):
         FitResult.load(path)
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(ValueError, match="cannot read"):
+    with pytest.raises(ValueError, match="not valid JSON"):
         FitResult.load(tmp_path / "bad.json")
 
 
@@ -96,7 +97,7 @@ def test_z_max_bounds_every_result(targets):
 
 
 @pytest.mark.parametrize("kwargs, pattern", [
-    ({"N": 0}, "N must be an integer >= 1"),
+    ({"N": 0}, "N must be a positive integer"),
     ({"N": 2.5}, "N must be"),
     ({"restarts": 0}, "restarts"),
     ({"method": "newton"}, "method must be one of"),

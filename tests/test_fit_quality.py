@@ -5,14 +5,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import mtcontrol.objective as objective_module
+import mtcontrol.multitask_objective as objective_module
+from mtcontrol.bounds import upper_bound
+from mtcontrol import fit
 from mtcontrol.activation import sigmoid
-from mtcontrol.fit import (EARLY_HALVING_CUTS, HALVING_CUTS, SinhCoordinates,
-                           _subproblem_steps, _trust_region_step_cholesky,
-                           _trust_region_steps, batch_trust_region, default_budget, fd_hessian,
-                           fit, halving_schedule, random_starts, structured_starts)
-from mtcontrol.objective import (MultiTaskObjective, ProjectedObjective, _consistent,
-                                 cost_and_gradient)
+from mtcontrol.multitask_objective import MultiTaskObjective, _consistent
+from mtcontrol.objective import cost_and_gradient, evaluate_cost
+from mtcontrol.optimize import (EARLY_HALVING_CUTS, HALVING_CUTS, SinhCoordinates,
+                                _subproblem_steps, _trust_region_step_cholesky,
+                                _trust_region_steps, batch_trust_region, fd_hessian,
+                                halving_schedule)
+from mtcontrol.starts import default_budget, random_starts, structured_starts
 from mtcontrol.targets import random_targets
 
 
@@ -26,8 +29,8 @@ def reference_gradient(obj, theta):
     """Cost, gradient in theta and task costs from the reference cost_and_gradient."""
     W, B, C, z = obj.unpack(theta)
     D = sigmoid(z)
-    J, g, task = cost_and_gradient(W, B, C, D, obj.targets, weights=obj.weights,
-                                   return_task_costs=True)
+    ev = evaluate_cost(W, B, C, D, obj.targets, weights=obj.weights)
+    J, g, task = ev.cost, ev.gradient, ev.task_costs
     gz = g["D"] * D * (1 - D)
     if np.isfinite(obj.z_max):
         gz = gz * (1 - (z / obj.z_max) ** 2)
@@ -42,7 +45,7 @@ def test_batched_objective_matches_the_reference_to_1e10(seed, N, M, relative):
     obj = MultiTaskObjective(targets, N, weights="relative" if relative else None)
     thetas = random_starts(obj, 4, np.random.default_rng(seed), self_inhibition=(0.5, 5.0),
                            z_scale=2.0)
-    costs, grads, task = obj.evaluate(thetas, return_task_costs=True)
+    costs, grads, task = obj.evaluate_tasks(thetas)
     for k, theta in enumerate(thetas):
         J, g, t = reference_gradient(obj, theta)
         assert costs[k] == pytest.approx(J, rel=1e-10, abs=1e-14)
@@ -89,27 +92,8 @@ def test_costs_are_nonnegative_and_bounded_below_by_the_norm_gap(seed, N):
     obj = MultiTaskObjective(mixed_targets(3, seed), N)
     thetas = random_starts(obj, 8, np.random.default_rng(seed), self_inhibition=(0.5, 50.0),
                            z_scale=3.0)
-    costs, _, task = obj.evaluate(thetas, return_task_costs=True)
+    costs, _, task = obj.evaluate_tasks(thetas)
     assert np.all(np.isfinite(costs)) and np.all(task >= -1e-12)
-
-
-def test_projected_objective_eliminates_C_optimally():
-    obj = MultiTaskObjective(mixed_targets(4, 2), 3)
-    proj = ProjectedObjective(obj)
-    thetas = random_starts(obj, 5, np.random.default_rng(4))
-    reduced = proj.reduce(thetas)
-    full = proj.expand(reduced)
-    costs, grads = obj.evaluate(full)
-    c_block = slice(9 + 3, 9 + 3 + 3)
-    assert np.abs(grads[:, c_block]).max() < 1e-10 * (1 + np.abs(grads).max())
-    assert np.all(costs <= obj.evaluate(thetas)[0] + 1e-12)
-    rc, rg = proj.evaluate(reduced)
-    np.testing.assert_allclose(rc, costs, rtol=1e-12)
-    # The reduced gradient is the gradient of the reduced cost (envelope theorem).
-    e, x = 1e-6, reduced[0]
-    num = np.array([(proj.evaluate(x + e * u)[0] - proj.evaluate(x - e * u)[0]) / (2 * e)
-                    for u in np.eye(proj.n_params)])
-    np.testing.assert_allclose(num, rg[0], rtol=1e-5, atol=1e-7 * np.abs(rg[0]).max())
 
 
 class Quadratic:
@@ -292,7 +276,6 @@ def test_fit_cuts_many_starts_early_for_n_above_2():
 
 
 def test_structured_start_is_the_theorem_3_construction():
-    from mtcontrol.bounds import upper_bound
     targets = random_targets(4, seed=21)
     obj = MultiTaskObjective(targets, 3)
     x = structured_starts(obj)

@@ -4,8 +4,9 @@ import pytest
 from hypothesis import assume, given, settings, strategies as st
 
 from mtcontrol.activation import sigmoid
-from mtcontrol.objective import (MultiTaskObjective, NotHurwitzError, _eig_with_inverse,
-                                 cost_and_gradient, task_costs)
+from mtcontrol.exceptions import NotHurwitzError
+from mtcontrol.multitask_objective import MultiTaskObjective, _eig_with_inverse
+from mtcontrol.objective import cost_and_gradient, evaluate_cost, task_costs
 from mtcontrol.targets import random_targets
 
 from conftest import stable_W
@@ -34,7 +35,8 @@ def central_difference(f, X, h):
 def test_cost_equals_python_control_h2_norms(rng):
     targets = mixed_mimo_targets()
     W, B, C, D = controller_parameters(rng, 5, 2, 2, len(targets))
-    J, _, per_task = cost_and_gradient(W, B, C, D, targets, return_task_costs=True)
+    ev = evaluate_cost(W, B, C, D, targets)
+    J, per_task = ev.cost, ev.task_costs
     for i, t in enumerate(targets):
         lin = control.ss(-np.eye(5) + np.diag(D[i]) @ W, B, C, 0)
         assert per_task[i] == pytest.approx(control.system_norm(t - lin, 2) ** 2, rel=1e-9)
@@ -62,8 +64,8 @@ def test_theorem2_gradient_matches_central_differences(rng, weights):
 def test_relative_weights_are_inverse_target_norms(rng):
     targets = random_targets(3, seed=4)
     W, B, C, D = controller_parameters(rng, 3, 1, 1, 3)
-    J_rel, _, per_task = cost_and_gradient(W, B, C, D, targets, weights="relative",
-                                           return_task_costs=True)
+    ev = evaluate_cost(W, B, C, D, targets, weights="relative")
+    J_rel, per_task = ev.cost, ev.task_costs
     norms = np.array([control.system_norm(t, 2) ** 2 for t in targets])
     assert J_rel == pytest.approx(np.sum(per_task / norms), rel=1e-9)
 
@@ -93,11 +95,12 @@ def test_batched_objective_equals_reference(seed, N, M):
     K = 4
     thetas = np.stack([obj.pack(*controller_parameters(rng, N, 1, 1, M)[:3],
                                 rng.uniform(-4, 4, (M, N))) for _ in range(K)])
-    costs, grads, per_task = obj.evaluate(thetas, return_task_costs=True)
+    costs, grads, per_task = obj.evaluate_tasks(thetas)
     for k in range(K):
         W, B, C, z = obj.unpack(thetas[k])
         D = sigmoid(z)
-        J, gr, tc = cost_and_gradient(W, B, C, D, targets, return_task_costs=True)
+        ev = evaluate_cost(W, B, C, D, targets)
+        J, gr, tc = ev.cost, ev.gradient, ev.task_costs
         assert costs[k] == pytest.approx(J, rel=1e-10)
         np.testing.assert_allclose(per_task[k], tc, rtol=1e-10, atol=1e-14 * J)
         gz = gr["D"] * D * (1 - D) * (1 - (z / 20.0) ** 2)

@@ -1,6 +1,5 @@
 """The sweep: deterministic rows on every backend, the crash-safe store, kill and resume."""
 
-import importlib.util
 import json
 import math
 import os
@@ -14,16 +13,14 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from mtcontrol.experiments import figure_tasks
-from mtcontrol.fit import fit
-from mtcontrol.sweep import (DEFAULT_METHOD, ROW_FIELDS, ResultStore, Task, read_rows, row_key,
+from mtcontrol import fit
+from mtcontrol.bounds import upper_bound
+from mtcontrol.fitting import DEFAULT_METHOD
+from mtcontrol.sweep import (ROW_FIELDS, ResultStore, Task, read_rows, row_key,
                              rows_equal, run_sweep)
 from mtcontrol.targets import as_targets, h2_norm_squared, random_targets
 
-#: The bound column is tested wherever mtcontrol.bounds exists.
-HAS_BOUNDS = importlib.util.find_spec("mtcontrol.bounds") is not None
-
-
-def small_tasks(bound=HAS_BOUNDS):
+def small_tasks(bound=True):
     # Cheap fits (few restarts and iterations): the sweep, not the fit, is under test.
     return [Task("tiny", s, M, N, set_seed=100 + s, seed=7 * s + N, restarts=2, maxiter=40,
                  bound=bound)
@@ -51,11 +48,7 @@ def test_a_row_is_the_fit_of_its_task(serial_rows):
                                                                   task.set_seed)
     assert set(row) == set(ROW_FIELDS)
     assert row["seconds"] > 0
-    if HAS_BOUNDS:
-        from mtcontrol.bounds import upper_bound
-        assert row["bound"] == upper_bound(targets, task.N).value
-    else:
-        assert row["bound"] is None
+    assert row["bound"] == upper_bound(targets, task.N).value
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -238,11 +231,11 @@ def test_a_failing_task_names_itself_and_keeps_the_rows_before_it(tmp_path, monk
 
 CLI_ARGS = ["reproduce", "fig3", "--sets", "3", "--orders", "1", "2", "3",
             "--restarts", "2", "--maxiter", "150", "--no-progress", "--no-plots"]
-CLI_TASKS = dict(sets=3, orders=[1, 2, 3], restarts=2, maxiter=150, bound=HAS_BOUNDS)
+CLI_TASKS = dict(sets=3, orders=[1, 2, 3], restarts=2, maxiter=150, bound=True)
 
 
 def cli(out, *extra):
-    args = CLI_ARGS + ["--out", str(out), *extra] + ([] if HAS_BOUNDS else ["--no-bound"])
+    args = CLI_ARGS + ["--out", str(out), *extra]
     return [sys.executable, "-m", "mtcontrol", *args]
 
 

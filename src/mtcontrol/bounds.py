@@ -29,25 +29,22 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 import scipy.linalg
-from scipy.optimize import minimize_scalar
 from scipy.special import lambertw
 
+from ._validation import check_positive_int
 from .activation import logit, softplus
 from .controller import NeuralController
-from .objective import NotHurwitzError, cost_and_gradient
-from .targets import Target, as_targets, h2_norm_squared, h2_squared
+from .exceptions import InvalidInputError
+from .lti import HSV_RTOL, BalancedRealization, balanced_realization, h2_squared, hinf_norm, peak_norm
+from .objective import NotHurwitzError, evaluate_cost
+from .targets import Target, as_targets, h2_norm_squared
 
 __all__ = [
-    "HSV_RTOL",
     "LAMBERT_W",
     "RHO_STAR",
-    "BalancedRealization",
     "parallel_system",
-    "balanced_realization",
-    "hinf_norm",
     "Construction",
     "UpperBound",
     "upper_bound",
@@ -59,11 +56,6 @@ __all__ = [
     "l1_error",
 ]
 
-#: Hankel singular values at or below ``HSV_RTOL * sigma_1`` count as zero: they decide the
-#: order ``R`` of the minimal realization.  With the Gramian factors of
-#: :func:`_psd_factor`, the singular values of an exactly non-minimal part come out near
-#: ``1e-17 sigma_1`` while genuine ones of random targets stay above ``1e-11 sigma_1``.
-HSV_RTOL = 1e-10
 
 #: ``W_{-1}(-1/(2e))``, the Lambert W function on its lower branch (about -2.6783).
 LAMBERT_W = float(lambertw(-1.0 / (2.0 * math.e), k=-1).real)
@@ -72,8 +64,6 @@ LAMBERT_W = float(lambertw(-1.0 / (2.0 * math.e), k=-1).real)
 #: ``r_l / r_j`` beyond which the paper's scenario b) holds for every ``r`` in
 #: ``[r_j, r_l]``, and beyond which ``A(j, l)`` is not attained (see :class:`ScalarL1Bound`).
 RHO_STAR = -2.0 * LAMBERT_W
-
-_EPS = np.finfo(float).eps
 
 
 # ---------------------------------------------------------------------------------------
@@ -90,189 +80,6 @@ def parallel_system(targets) -> Target:
     return Target(scipy.linalg.block_diag(*[t.A for t in targets]),
                   np.vstack([t.B for t in targets]),
                   scipy.linalg.block_diag(*[t.C for t in targets]))
-
-
-def _gramians(A, B, C):
-    P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-    Q = scipy.linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
-    return (P + P.T) / 2, (Q + Q.T) / 2
-
-
-def _psd_factor(P):
-    """``L`` with ``P = L L^T`` for a symmetric positive semidefinite Gramian.
-
-    Eigenvalues at or below ``n eps lambda_max`` are rounding noise of the Lyapunov solve
-    (a Cholesky factor would turn them into entries of order ``sqrt(eps)``, which would
-    make an exactly uncontrollable direction look like a Hankel singular value of
-    relative size ``1e-8``), so they are set to zero.
-    """
-    w, V = np.linalg.eigh(P)
-    top = max(float(w[-1]), 0.0) if w.size else 0.0
-    w = np.where(w > P.shape[0] * _EPS * top, w, 0.0)
-    return V * np.sqrt(w)
-
-
-def _square_root_step(A, B, C, R=None, rtol=HSV_RTOL):
-    """One pass of the square-root method; ``R`` given: keep that many states."""
-    P, Q = _gramians(A, B, C)
-    Lc, Lo = _psd_factor(P), _psd_factor(Q)
-    U, s, Vt = np.linalg.svd(Lo.T @ Lc)
-    if R is None:
-        R = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
-    U, sig, V = U[:, :R], s[:R], Vt[:R].T
-    T = (Lc @ V) / np.sqrt(sig)
-    Tinv = (U / np.sqrt(sig)).T @ Lo.T
-    return Tinv @ A @ T, Tinv @ B, C @ T, sig, s[R:]
-
-
-@dataclass(frozen=True)
-class BalancedRealization:
-    """A balanced minimal realization ``(A, B, C)`` of order ``R``.
-
-    Attributes
-    ----------
-    A : (R, R) ndarray
-    B : (R, m) ndarray
-    C : (p, R) ndarray
-    hankel_singular_values : (R,) ndarray
-        Decreasing; both Gramians of ``(A, B, C)`` equal their diagonal matrix.
-    discarded : ndarray
-        The Hankel singular values of the given realization that were treated as zero
-        (at or below ``rtol * sigma_1``).
-    rtol : float
-        The relative tolerance that decided ``R``.
-    """
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    hankel_singular_values: np.ndarray
-    discarded: np.ndarray
-    rtol: float
-
-    @property
-    def R(self) -> int:
-        """Order of the minimal realization."""
-        return self.A.shape[0]
-
-
-def balanced_realization(A, B, C, *, rtol=HSV_RTOL) -> BalancedRealization:
-    """Balanced minimal realization by the square-root method (Tombs and Postlethwaite).
-
-    With Gramian factors ``P = Lc Lc^T`` and ``Q = Lo Lo^T`` (:func:`_psd_factor`) and
-    the SVD ``Lo^T Lc = U S V^T``, the Hankel singular values are ``diag(S)``; those at
-    or below ``rtol * sigma_1`` count as zero and their directions (uncontrollable or
-    unobservable ones) are dropped, leaving order ``R``, and
-    ``T = Lc V S^{-1/2}``, ``T^+ = S^{-1/2} U^T Lo^T`` give ``(T^+ A T, T^+ B, C T)``.
-    A second square-root pass on that realization (no further truncation) removes the
-    rounding the first transformation left: its Gramians then equal ``diag(S)`` to about
-    ``1e-13 sigma_1`` (one pass leaves up to about ``1e-8 sigma_1`` on random targets).
-
-    Exactly non-minimal directions (a target repeated, a masked input or output) are
-    found reliably.  A direction whose Gramian eigenvalue is at rounding level is
-    dropped too: its Hankel singular value, at most ``sqrt(n eps ||P|| ||Q||)`` (about
-    ``4e-8`` times the scale), cannot be resolved from Gramians, so the realization
-    matches the transfer function to twice that per dropped state (a Cholesky-factor
-    Lyapunov solver, e.g. Slycot's, would resolve it).
-
-    Parameters
-    ----------
-    A : (n, n) array_like
-        Hurwitz.
-    B : (n, m) array_like
-    C : (p, n) array_like
-    rtol : float
-        Relative tolerance on the Hankel singular values that decides the order ``R``
-        (default :data:`HSV_RTOL`).
-
-    Returns
-    -------
-    BalancedRealization
-    """
-    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
-    if not (rtol >= 0):
-        raise ValueError(f"rtol must be >= 0, got {rtol!r}")
-    if np.max(np.linalg.eigvals(A).real) >= 0:
-        raise ValueError("balanced_realization needs a Hurwitz A (the Gramians are infinite)")
-    Ab, Bb, Cb, sig, discarded = _square_root_step(A, B, C, rtol=rtol)
-    R = sig.size
-    if R:
-        A2, B2, C2, sig2, _ = _square_root_step(Ab, Bb, Cb, R=R)
-        if np.all(np.isfinite(A2)) and sig2[-1] > rtol * sig2[0]:
-            Ab, Bb, Cb, sig = A2, B2, C2, sig2
-    return BalancedRealization(Ab, Bb, Cb, sig, discarded, float(rtol))
-
-
-def _sigma_max(A, B, C, w):
-    """``||G(j w)||_2`` for an array of frequencies."""
-    w = np.atleast_1d(np.asarray(w, dtype=float))
-    n = A.shape[0]
-    G = C @ np.linalg.solve(1j * w[:, None, None] * np.eye(n) - A,
-                            np.broadcast_to(B.astype(complex), (w.size,) + B.shape))
-    return np.linalg.norm(G, 2, axis=(1, 2))
-
-
-def _distinct(x, rtol=1e-9):
-    """Sorted values of ``x`` with near-duplicates removed, so that the grid neighbours
-    of a local maximum bracket the true maximum (a complex pair gives the same
-    frequency twice up to rounding)."""
-    x = np.sort(np.asarray(x, dtype=float))
-    keep = np.concatenate([[True], np.diff(x) > rtol * np.abs(x[1:])])
-    return x[keep]
-
-
-def _frequency_peak(A, B, C, lam):
-    """An attained ``max_w ||G(jw)||_2``: log grid plus the modes' frequencies, refined."""
-    mags = np.abs(lam)
-    lo, hi = max(float(mags.min()), 1e-12) * 1e-4, max(float(mags.max()), 1e-12) * 1e4
-    w = _distinct(np.concatenate([[0.0], np.geomspace(lo, hi, 801), np.abs(lam.imag), mags]))
-    g = _sigma_max(A, B, C, w)
-    left = np.concatenate([[-np.inf], g[:-1]])
-    right = np.concatenate([g[1:], [-np.inf]])
-    peaks = np.flatnonzero((g >= left) & (g >= right))
-    best = float(g.max())
-    for k in peaks[np.argsort(g[peaks])[::-1][:6]]:
-        a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-        if b > a:
-            res = minimize_scalar(lambda x: -_sigma_max(A, B, C, x)[0], bounds=(a, b),
-                                  method="bounded", options={"xatol": 1e-12 * b})
-            best = max(best, float(-res.fun))
-    return best
-
-
-def hinf_norm(A, B, C, *, tol=1e-10) -> float:
-    """H-infinity norm of ``(A, B, C)`` (zero feedthrough, ``A`` Hurwitz).
-
-    Computed with python-control's :func:`control.system_norm` (``p="inf"``, its SciPy
-    Hamiltonian bisection; Slycot is not required) and checked against an attained
-    frequency-response peak ``max_w ||G(jw)||_2`` (log grid, the modes' frequencies,
-    refined by Brent's method); the larger of the two is returned.
-
-    Three limits of that routine (python-control 0.10.2) are worked around: its
-    bisection starts from [0, 1] and never ends for a zero system, so the gain is scaled
-    by the frequency peak first and a zero system (its response vanishes at all the
-    sampled frequencies, which a nonzero rational function cannot do) returns 0; it
-    fails unless ``p = m``, so a non-square system is padded with zero inputs or outputs
-    (norm unchanged); and it decides "eigenvalue on the imaginary axis" with an absolute
-    tolerance of 1e-8, which for badly scaled realizations ends the bisection early and
-    underestimates the norm (by up to about 1e-5 relative on random targets; it was
-    never found to overestimate by more than 1e-9 relative), which the attained peak
-    corrects.
-    """
-    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
-    n = A.shape[0]
-    if n == 0 or not np.any(B) or not np.any(C):
-        return 0.0
-    lam = np.linalg.eigvals(A)
-    peak = _frequency_peak(A, B, C, lam)
-    if peak <= 1e-300:
-        return 0.0
-    p, m = C.shape[0], B.shape[1]
-    B = np.hstack([B, np.zeros((n, max(p - m, 0)))])
-    C = np.vstack([C, np.zeros((max(m - p, 0), n))])
-    sys = control.ss(A, B / peak, C, np.zeros((C.shape[0], B.shape[1])))
-    value = control.system_norm(sys, p="inf", tol=tol, method="scipy", print_warning=False)
-    return max(float(value) * peak, peak)
 
 
 # ---------------------------------------------------------------------------------------
@@ -383,12 +190,6 @@ def trivial_bound(targets) -> float:
     return float(sum(h2_norm_squared(t) for t in as_targets(targets)))
 
 
-def _check_order(N) -> int:
-    if isinstance(N, bool) or int(N) != N or N < 1:
-        raise ValueError(f"N (the controller order) must be a positive integer, got {N!r}")
-    return int(N)
-
-
 def _block_average(C_rows, M, p):
     """``(1/M) [I ... I] C_rows`` and ``Delta C = C_rows - [C; ...; C]``."""
     C_avg = C_rows.reshape(M, p, -1).mean(axis=0)
@@ -403,7 +204,8 @@ def _construction(A_c, B_c, C_c, M, gain, targets) -> Construction:
     x_eq = softplus(z)
     bias = z - x_eq @ W.T
     try:
-        cost, _, task = cost_and_gradient(W, B_c, C_c, D, targets, return_task_costs=True)
+        ev = evaluate_cost(W, B_c, C_c, D, targets)
+        cost, task = ev.cost, ev.task_costs
     except NotHurwitzError:
         cost, task = math.inf, np.full(M, math.inf)
     return Construction(W, B_c, C_c, D, z, bias, x_eq, float(cost), np.asarray(task))
@@ -461,9 +263,9 @@ def upper_bound(targets, N, *, gain=0.5, rtol=HSV_RTOL) -> UpperBound:
     :attr:`UpperBound.trivial`.
     """
     targets = as_targets(targets)
-    N = _check_order(N)
+    N = check_positive_int("N (the controller order)", N)
     if not (0.0 < gain < 1.0):
-        raise ValueError(f"gain must lie strictly inside (0, 1), got {gain!r}")
+        raise InvalidInputError(f"gain must lie strictly inside (0, 1), got {gain!r}")
     M, m, p = len(targets), targets[0].m, targets[0].p
     ext = parallel_system(targets)
     bal = balanced_realization(*ext, rtol=rtol)
@@ -529,101 +331,21 @@ def _controller_and_gains(result_or_W, B, C, D, targets):
     """``(W, B, C, D, targets)`` from a FitResult-like object or explicit arrays."""
     if hasattr(result_or_W, "controller") and hasattr(result_or_W, "targets"):
         if any(v is not None for v in (B, C, D, targets)):
-            raise ValueError("give either a FitResult or explicit W, B, C, D, targets, not both")
+            raise InvalidInputError("give either a FitResult or explicit W, B, C, D, targets, not both")
         c = result_or_W.controller
         return c.W, c.B, c.C, np.asarray(result_or_W.D, dtype=float), as_targets(result_or_W.targets)
     if any(v is None for v in (B, C, D, targets)):
-        raise ValueError("without a FitResult, W, B, C, D and targets are all needed")
+        raise InvalidInputError("without a FitResult, W, B, C, D and targets are all needed")
     targets = as_targets(targets)
     ctrl = NeuralController(result_or_W, B, C)
     D = np.atleast_2d(np.asarray(D, dtype=float))
     if D.shape != (len(targets), ctrl.N):
-        raise ValueError(f"D must have shape ({len(targets)}, {ctrl.N}) (one row per target), "
+        raise InvalidInputError(f"D must have shape ({len(targets)}, {ctrl.N}) (one row per target), "
                          f"got {D.shape}")
     if (ctrl.m, ctrl.p) != (targets[0].m, targets[0].p):
-        raise ValueError(f"the controller has {ctrl.m} inputs and {ctrl.p} outputs, the "
+        raise InvalidInputError(f"the controller has {ctrl.m} inputs and {ctrl.p} outputs, the "
                          f"targets {targets[0].m} and {targets[0].p}")
     return ctrl.W, ctrl.B, ctrl.C, D, targets
-
-
-def _peak_grid_values(A, B, C, h, K):
-    """``||C e^{A k h} B||_2`` for ``k = 0..K-1`` by exact stepping with ``e^{A h}``.
-
-    Powers ``Phi^j`` for ``j < s`` (``s ~ sqrt(K)``) are formed once; block ``a`` of the
-    grid is then one batched product ``(C Phi^j) (Phi^{s a} B)``, so the work in Python is
-    ``O(sqrt(K))`` steps.
-    """
-    n = A.shape[0]
-    Phi = scipy.linalg.expm(A * h)
-    s = max(1, int(math.ceil(math.sqrt(K))))
-    powers = np.empty((s, n, n))
-    powers[0] = np.eye(n)
-    for j in range(1, s):
-        powers[j] = powers[j - 1] @ Phi
-    CP = C @ powers                                    # (s, p, n)
-    Phi_s = powers[-1] @ Phi
-    out = np.empty(s * int(math.ceil(K / s)))
-    Y = B.copy()
-    for a in range(int(math.ceil(K / s))):
-        G = CP @ Y                                     # (s, p, m)
-        out[a * s:(a + 1) * s] = _spectral_norms(G)
-        Y = Phi_s @ Y
-    return out[:K]
-
-
-def _spectral_norms(G):
-    if G.shape[-1] == 1 or G.shape[-2] == 1:
-        return np.sqrt(np.sum(G * G, axis=(-2, -1)))
-    return np.linalg.norm(G, 2, axis=(-2, -1))
-
-
-def _peak_norm(A, B, C, *, points_per_radian=8.0, decay=36.0, max_points=400_000, refine=8):
-    """``(sup_t ||C e^{At} B||_2, argmax t)`` for Hurwitz ``A``.
-
-    The grid is the union, over the eigenvalues ``lambda`` of ``A``, of a uniform grid
-    with step ``1 / (points_per_radian |lambda|)`` on ``[0, decay / |Re lambda|]`` (where
-    that mode has decayed by ``e^-36``): wherever a mode is alive its own resolution is
-    present.  A grid longer than ``max_points`` is coarsened to that many points.  The
-    ``refine`` largest local maxima of the merged grid are then polished with bounded
-    Brent searches on the exact ``||C expm(A t) B||_2`` between their grid neighbours.
-    """
-    lam = np.linalg.eigvals(A)
-    keys = {}
-    for mu in lam:
-        keys[(round(abs(mu), 10), round(abs(mu.real), 10))] = (abs(mu), abs(mu.real))
-    times, values = [np.zeros(1)], [_spectral_norms((C @ B)[None])]
-    for mag, re in keys.values():
-        T = decay / re
-        h = 1.0 / (points_per_radian * mag)
-        K = int(min(math.ceil(T / h), max_points)) + 1
-        h = T / (K - 1)
-        times.append(h * np.arange(K))
-        values.append(_peak_grid_values(A, B, C, h, K))
-    t = np.concatenate(times)
-    f = np.concatenate(values)
-    order = np.argsort(t, kind="stable")
-    t, f = t[order], f[order]
-    keep = np.concatenate([[True], np.diff(t) > 1e-9 * t[1:]])
-    t, f = t[keep], f[keep]
-    left = np.concatenate([[-np.inf], f[:-1]])
-    right = np.concatenate([f[1:], [-np.inf]])
-    peaks = np.flatnonzero((f >= left) & (f >= right))
-    peaks = peaks[np.argsort(f[peaks])[::-1][:refine]]
-
-    def norm_at(tau):
-        return float(_spectral_norms((C @ scipy.linalg.expm(A * tau) @ B)[None])[0])
-
-    best_t, best_f = float(t[peaks[0]]), float(f[peaks[0]])
-    for k in peaks:
-        lo, hi = t[max(k - 1, 0)], t[min(k + 1, t.size - 1)]
-        if hi > lo:
-            res = minimize_scalar(lambda tau: -norm_at(tau), bounds=(lo, hi), method="bounded",
-                                  options={"xatol": 1e-12 * max(1.0, hi)})
-            if -res.fun > best_f:
-                best_t, best_f = float(res.x), float(-res.fun)
-        if f[k] > best_f:
-            best_t, best_f = float(t[k]), float(f[k])
-    return best_f, best_t
 
 
 def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None, *,
@@ -665,7 +387,7 @@ def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None, *,
         A_err = scipy.linalg.block_diag(t.A, A_L)
         B_err = np.vstack([t.B, B])
         C_err = np.hstack([t.C, -C])
-        sups[i], times[i] = _peak_norm(A_err, B_err, C_err)
+        sups[i], times[i] = peak_norm(A_err, B_err, C_err)
     J2 = float(np.sum(sups))
     if return_details:
         return J2, sups, times
@@ -682,12 +404,12 @@ def _scalar_targets(targets):
     a, r = np.empty(len(targets)), np.empty(len(targets))
     for i, t in enumerate(targets):
         if (t.n, t.m, t.p) != (1, 1, 1):
-            raise ValueError(
+            raise InvalidInputError(
                 f"target {i}: Theorem 5 needs first-order SISO targets (n = m = p = 1); this "
                 f"one has n={t.n}, m={t.m}, p={t.p}")
         a[i], r[i] = t.A[0, 0], t.B[0, 0] * t.C[0, 0]
         if not r[i] > 0:
-            raise ValueError(
+            raise InvalidInputError(
                 f"target {i}: r = b c = {r[i]:.6g} is not positive; Theorem 5 needs "
                 "r_i = b_i c_i > 0 for every target")
     return a, r
@@ -832,22 +554,22 @@ def l1_error(targets, r=None, x=None, *, per_task=False):
     """
     if hasattr(targets, "controller") and hasattr(targets, "targets"):
         if r is not None or x is not None:
-            raise ValueError("give either a FitResult or targets with r and x, not both")
+            raise InvalidInputError("give either a FitResult or targets with r and x, not both")
         result = targets
         c = result.controller
         if c.N != 1:
-            raise ValueError(f"l1_error needs a first-order controller (N = 1), got N = {c.N}")
+            raise InvalidInputError(f"l1_error needs a first-order controller (N = 1), got N = {c.N}")
         targets = result.targets
         r = float(c.B[0, 0] * c.C[0, 0])
         x = -1.0 + np.asarray(result.D, dtype=float)[:, 0] * c.W[0, 0]
     a, r_i = _scalar_targets(targets)
     if r is None or x is None:
-        raise ValueError("l1_error needs the controller's r = B C and its poles x")
+        raise InvalidInputError("l1_error needs the controller's r = B C and its poles x")
     r = float(r)
     x = np.atleast_1d(np.asarray(x, dtype=float))
     if x.shape != a.shape:
-        raise ValueError(f"x must have one pole per target, shape {a.shape}, got {x.shape}")
+        raise InvalidInputError(f"x must have one pole per target, shape {a.shape}, got {x.shape}")
     if not (math.isfinite(r) and np.all(np.isfinite(x))):
-        raise ValueError("r and x must be finite")
+        raise InvalidInputError("r and x must be finite")
     terms = _l1_terms(r_i, a, r, x)
     return terms if per_task else float(np.sum(terms))

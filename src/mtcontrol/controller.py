@@ -14,31 +14,31 @@ any ``D`` in (0, 1)^N is realized by ``x_eq = Phi(z)``, ``d = z - W Phi(z)`` wit
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import control
 import numpy as np
 
 from .activation import logit, sigmoid, softplus
+from .exceptions import EquilibriumError, InvalidInputError
 
-__all__ = ["NeuralController", "EquilibriumInfo", "EquilibriumError"]
+__all__ = ["NeuralController", "EquilibriumInfo"]
 
 
 #: States beyond this magnitude count as divergence of the equilibrium iterations.
 _DIVERGED = 1e12
 
 
-class EquilibriumError(RuntimeError):
-    """Raised when no equilibrium ``x = Phi(W x + d)`` could be found."""
-
-
 @dataclass(frozen=True)
 class EquilibriumInfo:
-    """How an equilibrium was found: ``method`` is ``"newton"`` or ``"damped-iteration"``
-    (the fallback, finished by Newton), ``converged`` whether plain Newton from the
-    initial guess converged, ``iterations`` the total count, ``residual`` the final
+    """How an equilibrium was found (:meth:`NeuralController.equilibrium_info`):
+    ``x`` the equilibrium, ``method`` ``"newton"`` or ``"damped-iteration"`` (the
+    fallback, finished by Newton), ``converged`` whether plain Newton from the initial
+    guess converged, ``iterations`` the total count, ``residual`` the final
     ``max |x - Phi(W x + d)|``."""
 
+    x: np.ndarray
     method: str
     converged: bool
     iterations: int
@@ -48,11 +48,11 @@ class EquilibriumInfo:
 def _as_matrix(value, name, shape=None):
     arr = np.array(value, dtype=float)
     if arr.ndim != 2:
-        raise ValueError(f"{name} must be a 2-D matrix, got shape {arr.shape}")
+        raise InvalidInputError(f"{name} must be a 2-D matrix, got shape {arr.shape}")
     if shape is not None and arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+        raise InvalidInputError(f"{name} must have shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} has NaN or inf entries")
+        raise InvalidInputError(f"{name} has NaN or inf entries")
     return arr
 
 
@@ -80,19 +80,19 @@ class NeuralController:
         W = _as_matrix(W, "W")
         N = W.shape[0]
         if W.shape != (N, N) or N < 1:
-            raise ValueError(f"W must be square and nonempty, got shape {W.shape}")
+            raise InvalidInputError(f"W must be square and nonempty, got shape {W.shape}")
         B = np.array(B, dtype=float)
         if B.ndim == 1:
             B = B.reshape(N, -1)
         B = _as_matrix(B, "B")
         if B.shape[0] != N:
-            raise ValueError(f"B has {B.shape[0]} rows but W is {N}x{N}")
+            raise InvalidInputError(f"B has {B.shape[0]} rows but W is {N}x{N}")
         C = np.array(C, dtype=float)
         if C.ndim == 1:
             C = C.reshape(-1, N)
         C = _as_matrix(C, "C")
         if C.shape[1] != N:
-            raise ValueError(f"C has {C.shape[1]} columns but W is {N}x{N}")
+            raise InvalidInputError(f"C has {C.shape[1]} columns but W is {N}x{N}")
         self.W, self.B, self.C = W, B, C
 
     @property
@@ -114,9 +114,9 @@ class NeuralController:
     def _bias(self, d) -> np.ndarray:
         d = np.asarray(d, dtype=float)
         if d.shape != (self.N,):
-            raise ValueError(f"bias d must have shape ({self.N},), got {d.shape}")
+            raise InvalidInputError(f"bias d must have shape ({self.N},), got {d.shape}")
         if not np.all(np.isfinite(d)):
-            raise ValueError("bias d has NaN or inf entries")
+            raise InvalidInputError("bias d has NaN or inf entries")
         return d
 
     def pre_activation(self, x, d) -> np.ndarray:
@@ -171,6 +171,41 @@ class NeuralController:
     def equilibrium(self, d, x0=None, *, tol=1e-12, maxiter=100, full_output=False):
         """Solve ``x_eq = Phi(W x_eq + d)`` (paper eq. 2) for a fixed bias ``d``.
 
+        The equilibrium of :meth:`equilibrium_info`, which says how it was found.
+
+        Parameters
+        ----------
+        d : (N,) array_like
+            Bias.
+        x0 : (N,) array_like, optional
+            Initial guess.
+        tol : float
+            Tolerance (see :meth:`equilibrium_info`).
+        maxiter : int
+            Newton iterations per attempt.
+        full_output : bool
+            Deprecated: also return an :class:`EquilibriumInfo`; use
+            :meth:`equilibrium_info`.
+
+        Returns
+        -------
+        (N,) ndarray
+
+        Raises
+        ------
+        EquilibriumError
+            If no equilibrium is found.
+        """
+        info = self.equilibrium_info(d, x0, tol=tol, maxiter=maxiter)
+        if full_output:
+            warnings.warn("equilibrium(..., full_output=True) is deprecated; use "
+                          "equilibrium_info()", DeprecationWarning, stacklevel=2)
+            return info.x, info
+        return info.x
+
+    def equilibrium_info(self, d, x0=None, *, tol=1e-12, maxiter=100) -> EquilibriumInfo:
+        """Solve ``x_eq = Phi(W x_eq + d)`` (paper eq. 2) and say how.
+
         Newton's method on ``F(x) = x - Phi(W x + d)`` with backtracking, from ``x0``
         (default ``Phi(d)``).  If it fails, a damped fixed-point iteration
         ``x <- (1 - a) x + a Phi(W x + d)`` is run and finished by Newton.  The
@@ -187,8 +222,10 @@ class NeuralController:
             rounding floor ``16 eps (max |d| + ||W||_inf max |x|)`` of ``W x + d``).
         maxiter : int
             Newton iterations per attempt.
-        full_output : bool
-            Also return an :class:`EquilibriumInfo`.
+
+        Returns
+        -------
+        EquilibriumInfo
 
         Raises
         ------
@@ -228,9 +265,7 @@ class NeuralController:
                     f"damped iteration failed (last residual {residual:.3g})"
                 )
         residual = float(np.max(np.abs(x_newton - softplus(self.pre_activation(x_newton, d)))))
-        if full_output:
-            return x_newton, EquilibriumInfo(method, ok, its, residual)
-        return x_newton
+        return EquilibriumInfo(x_newton, method, ok, its, residual)
 
     # -- linearization and Theorem 1 ---------------------------------------------------
     def gains(self, d, x_eq=None) -> np.ndarray:
@@ -271,11 +306,11 @@ class NeuralController:
         """
         D = np.asarray(D, dtype=float)
         if D.shape[-1:] != (self.N,) or D.ndim not in (1, 2):
-            raise ValueError(f"D must have shape ({self.N},) or (M, {self.N}), got {D.shape}")
+            raise InvalidInputError(f"D must have shape ({self.N},) or (M, {self.N}), got {D.shape}")
         bad = ~((D > 0) & (D < 1))
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(f"D must lie strictly inside (0, 1); D{list(idx)} = {float(D[idx])!r}")
+            raise InvalidInputError(f"D must lie strictly inside (0, 1); D{list(idx)} = {float(D[idx])!r}")
         return self.bias_for_pre_activation(logit(D))
 
     def bias_for_pre_activation(self, z):

@@ -36,7 +36,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .sweep import DEFAULT_METHOD, Task
+from .fitting import DEFAULT_METHOD
+from .sweep import Task, row_key
 
 __all__ = ["Protocol", "PROTOCOLS", "FIGURES", "PAPER", "set_seed", "fit_seed",
            "protocol_tasks", "figure_tasks", "expand_figures", "box_stats", "box_summary",
@@ -218,7 +219,6 @@ def expand_figures(figures) -> list[str]:
 def rows_for(rows, tasks) -> list[dict]:
     """The rows of ``tasks`` (``rows`` is what :func:`mtcontrol.sweep.run_sweep` returned
     or :func:`mtcontrol.sweep.read_rows` read), in task order; raises if one is missing."""
-    from .sweep import row_key
     index = {row_key(r): r for r in rows}
     missing = [t.describe() for t in tasks if t.key not in index]
     if missing:

@@ -3,30 +3,20 @@
 Schema of a targets file: a JSON list of objects ``{"A": [[...]], "B": [[...]],
 "C": [[...]]}`` (row-major nested lists; an optional ``"D"`` must be all zeros and an
 optional ``"name"`` labels the target), or an object ``{"targets": [...]}`` holding
-such a list.  A :class:`~mtcontrol.fit.FitResult` file is also accepted: its targets
-are read.
+such a list.  A :class:`~mtcontrol.results.FitResult` file is also accepted: its
+targets are read.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-
+from ._serialize import atomic_write_text, dumps, read_json
+from .exceptions import InvalidInputError
 from .targets import Target, as_targets
 
-__all__ = ["load_targets", "save_targets", "targets_to_json", "read_json"]
-
-
-def read_json(path, what: str):
-    """Parse a JSON file; errors name ``what`` and the path (``"cannot read targets file ..."``)."""
-    path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except OSError as exc:
-        raise ValueError(f"cannot read {what} {path}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
+__all__ = ["load_targets", "load_target", "save_targets", "targets_to_json", "read_json",
+           "write_json"]
 
 
 def load_targets(path) -> list[Target]:
@@ -43,14 +33,14 @@ def load_targets(path) -> list[Target]:
     if isinstance(data, dict) and "targets" in data:
         data = data["targets"]
     if not isinstance(data, list):
-        raise ValueError(f"targets file {path}: expected a list of {{A, B, C}} objects")
+        raise InvalidInputError(f"targets file {path}: expected a list of {{A, B, C}} objects")
     for i, item in enumerate(data):
         if not isinstance(item, dict):
-            raise ValueError(f"targets file {path}: target {i} is not an object with A, B, C")
+            raise InvalidInputError(f"targets file {path}: target {i} is not an object with A, B, C")
     try:
         return as_targets(data)
     except ValueError as exc:
-        raise ValueError(f"targets file {path}: {exc}") from None
+        raise InvalidInputError(f"targets file {path}: {exc}") from None
 
 
 def targets_to_json(targets) -> list[dict]:
@@ -60,7 +50,37 @@ def targets_to_json(targets) -> list[dict]:
 
 def save_targets(path, targets) -> Path:
     """Write targets to ``path`` in the schema that :func:`load_targets` reads."""
+    return atomic_write_text(path, dumps(targets_to_json(targets)))
+
+
+def load_target(path) -> Target:
+    """The single target of a JSON file (one ``{A, B, C}`` object or a one-element list).
+
+    Raises
+    ------
+    InvalidInputError
+        If the file cannot be read or does not hold exactly one valid target; the
+        message names the file.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(targets_to_json(targets), indent=1))
-    return path
+    data = read_json(path, "target file")
+    if isinstance(data, dict) and "targets" in data:
+        data = data["targets"]
+    if isinstance(data, dict) and "format" in data:
+        raise InvalidInputError(f"target file {path} is an {data['format']!r} file, not a "
+                                "target")
+    if isinstance(data, dict):
+        data = [data]
+    if not isinstance(data, list) or len(data) != 1 or not isinstance(data[0], dict):
+        raise InvalidInputError(f"target file {path}: expected one {{A, B, C}} object or a "
+                         f"one-element list of them")
+    try:
+        return as_targets(data)[0]
+    except ValueError as exc:
+        raise InvalidInputError(f"target file {path}: {exc}") from None
+
+
+def write_json(path, obj) -> Path:
+    """Write ``obj`` as strict JSON, atomically (non-finite numbers as ``"inf"``,
+    ``"-inf"``, ``"nan"``; parents created); returns the path written."""
+    return atomic_write_text(path, dumps(obj))

@@ -19,17 +19,19 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["BLUE", "RED", "box_plot", "mean_plot"]
+from .experiments import box_stats
+
+__all__ = ["BLUE", "RED", "box_plot", "mean_plot", "impulse_grid_plot", "switching_plot"]
 
 BLUE = (0.0, 0.447, 0.741)
 RED = (0.85, 0.325, 0.098)
 
 
-def _save(fig: Figure, path) -> None:
+def _save(fig: Figure, path, dpi=150) -> None:
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=150)
+        fig.savefig(path, dpi=dpi)
 
 
 def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str | None = None,
@@ -52,7 +54,6 @@ def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str 
     -------
     matplotlib.figure.Figure
     """
-    from .experiments import box_stats
     if not groups:
         raise ValueError("box_plot needs at least one group")
     xs = sorted(groups)
@@ -130,4 +131,78 @@ def mean_plot(M, cost, bound, *, reference=None, title: str | None = None, path=
     if title:
         ax.set_title(title, fontsize="medium")
     _save(fig, path)
+    return fig
+
+
+def impulse_grid_plot(path, T, labels, curves, rows, title) -> Figure:
+    """Closed-loop impulse responses, one panel per plant (a 2 x 2 grid): desired loop
+    (blue), linearized neural loop (red), nonlinear neural loop (dashed); unstable neural
+    loops are clipped and labelled.
+
+    ``labels`` name the plants; ``curves`` are ``(y_desired, y_linearized, y_nonlinear)``
+    per plant on the times ``T``; ``rows`` hold ``stable``, ``abscissa`` and
+    ``loop_relative_error`` per plant (:func:`mtcontrol.demo.evaluate`).
+    """
+
+    fig = Figure(figsize=(10, 6.5))
+    axes = fig.subplots(2, 2)
+    for ax, label, (y_d, y_l, y_n), row in zip(axes.flat, labels, curves, rows):
+        ax.plot(T, y_d, color=BLUE, lw=2.2, label="desired controller")
+        ax.plot(T, y_l, color=RED, lw=1.3, label="neural, linearized")
+        ax.plot(T, y_n, color="k", lw=1.0, ls="--", label="neural, nonlinear")
+        # Scale to the desired response, so that an unstable neural loop is clipped
+        # rather than flattening the panel.
+        lo, hi = np.min(y_d), np.max(y_d)
+        pad = 0.15 * (hi - lo)
+        ax.set_ylim(lo - pad, hi + pad)
+        status = (f"loop error {100 * row['loop_relative_error']:.2g}%" if row["stable"]
+                  else f"UNSTABLE (max Re = {row['abscissa']:+.3g})")
+        ax.set_title(f"{label}: {status}", fontsize=10,
+                     color="k" if row["stable"] else "r")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("y (per unit impulse)")
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=8, loc="best")
+    fig.suptitle(f"Closed-loop impulse responses, {title}", fontsize=11)
+    fig.tight_layout()
+    _save(fig, path, dpi=120)
+    return fig
+
+
+def switching_plot(path, sw, labels, N) -> Figure:
+    """Plant output over the switching run, per unit impulse, with the switch instants
+    and the plant names (``labels``, one per segment) marked; a diverging neural loop
+    leaves the axes, annotated.  ``sw`` is :func:`mtcontrol.demo.switching_run`'s dict."""
+
+    run, size = sw["run"], sw["impulse_size"]
+    fig = Figure(figsize=(10, 4.8))
+    ax = fig.subplots()
+    y_d = run.y_desired[:, 0] / size
+    ax.plot(run.t_desired, y_d, color=BLUE, lw=2.2, label="desired controllers (switched)")
+    ax.plot(run.t, run.y[:, 0] / size, color=RED, lw=1.3,
+            label=f"nonlinear neural controller, N = {N}: bias switched, state kept")
+    lo, hi = np.min(y_d), np.max(y_d)
+    ax.set_ylim(lo - 0.15 * (hi - lo), hi + 0.3 * (hi - lo))
+    edges = [0.0] + list(sw["switch_times"]) + [sw["t_end"]]
+    for k, label in enumerate(labels):
+        if k:
+            ax.axvline(edges[k], color="0.3", ls=":", lw=1.2)
+        ax.text(0.5 * (edges[k] + edges[k + 1]), 0.96, label,
+                transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=10)
+    if sw["diverged_at"] is not None:
+        t_div = sw["diverged_at"]
+        ax.annotate(f"neural loop diverges at t = {t_div:.4g} s\n(command jumps by "
+                    f"{sw['command_step_at_switch'][0]:.3g} at the switch)",
+                    xy=(t_div, hi), xytext=(t_div + 0.4, 0.55 * hi), color=RED, fontsize=9,
+                    arrowprops={"arrowstyle": "->", "color": RED})
+    ax.set_xlim(edges[0], edges[-1])
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("plant output y / impulse size")
+    ax.set_title(f"Task switching by bias alone: an impulse of size {size:.3g} into the plant "
+                 "at the start of each segment", fontsize=10)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+              frameon=False)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path, dpi=120)
     return fig

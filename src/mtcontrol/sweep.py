@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import fcntl
+import io
 import json
 import multiprocessing
 import multiprocessing.forkserver
@@ -57,8 +57,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
 
+from ._serialize import atomic_write_text, jsonable
+from ._validation import check_positive_int
+from .bounds import upper_bound
+from .exceptions import InvalidInputError
+from .fitting import DEFAULT_METHOD, METHODS, fit
+from .targets import as_targets, h2_norm_squared, random_targets
+
 __all__ = ["Task", "ResultStore", "run_sweep", "run_task", "read_rows", "rows_equal",
-           "row_key", "default_workers", "ROW_FIELDS", "TASK_FIELDS", "DEFAULT_METHOD"]
+           "row_key", "default_workers", "ROW_FIELDS", "TASK_FIELDS"]
 
 #: Fields of a :class:`Task`; together they identify a row.
 TASK_FIELDS = ("experiment", "set_index", "M", "N", "method", "set_seed", "n", "seed",
@@ -73,19 +80,14 @@ CSV_NAME = "results.csv"
 LOCK_NAME = ".results.lock"
 
 
-def _default_method() -> str:
-    import inspect
-    from .fit import fit
-    return inspect.signature(fit).parameters["method"].default
-
-
-#: The method of :func:`mtcontrol.fit` when none is given; a task records it by name.
-DEFAULT_METHOD = _default_method()
-
-
 def _check_int(name, value, minimum, label):
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{label}: {name} must be an integer >= {minimum}, got {value!r}")
+    if not isinstance(value, int):
+        raise InvalidInputError(f"{label}: {name} must be an integer >= {minimum}, got {value!r}")
+    try:
+        check_positive_int(name, value, minimum)
+    except ValueError:
+        raise InvalidInputError(f"{label}: {name} must be an integer >= {minimum}, "
+                                f"got {value!r}") from None
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class Task:
     n : int
         State size of each target (2 in the paper).
     method : str
-        Fit method (``mtcontrol.fit.METHODS``; default :data:`DEFAULT_METHOD`, that of
+        Fit method (:data:`mtcontrol.fitting.METHODS`; default :data:`DEFAULT_METHOD`, that of
         :func:`mtcontrol.fit`).
     restarts, maxiter : int or None
         Passed to :func:`mtcontrol.fit`; ``None`` keeps its defaults.
@@ -141,18 +143,17 @@ class Task:
     def __post_init__(self):
         label = f"task {self.experiment!r} set {self.set_index!r}"
         if not isinstance(self.experiment, str) or not self.experiment:
-            raise ValueError(f"{label}: experiment must be a nonempty string")
+            raise InvalidInputError(f"{label}: experiment must be a nonempty string")
         for name, minimum in (("set_index", 0), ("M", 1), ("N", 1), ("set_seed", 0),
                               ("seed", 0), ("n", 1)):
             _check_int(name, getattr(self, name), minimum, label)
         for name in ("restarts", "maxiter"):
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 1, label)
-        from .fit import METHODS
         if self.method not in METHODS:
-            raise ValueError(f"{label}: method must be one of {METHODS}, got {self.method!r}")
+            raise InvalidInputError(f"{label}: method must be one of {METHODS}, got {self.method!r}")
         if not isinstance(self.bound, bool):
-            raise ValueError(f"{label}: bound must be True or False, got {self.bound!r}")
+            raise InvalidInputError(f"{label}: bound must be True or False, got {self.bound!r}")
 
     @property
     def key(self) -> tuple:
@@ -174,19 +175,16 @@ class Task:
 
     def targets(self) -> list:
         """The task's ``M`` targets (``control.StateSpace``)."""
-        from .targets import random_targets
         return random_targets(self.M, self.n, seed=self.set_seed)
 
     def run(self) -> dict:
         """Fit (and bound) the task; return its row (see :data:`ROW_FIELDS`)."""
-        from .fit import fit
-        from .targets import as_targets, h2_norm_squared
         start = time.perf_counter()
         targets = as_targets(self.targets())
         options = {k: getattr(self, k) for k in ("restarts", "maxiter")
                    if getattr(self, k) is not None}
         result = fit(targets, self.N, seed=self.seed, method=self.method, **options)
-        bound = _upper_bound(targets, self.N) if self.bound else None
+        bound = float(upper_bound(targets, self.N).value) if self.bound else None
         row = {f: getattr(self, f) for f in TASK_FIELDS if f != "bound"}
         row.update(
             cost=float(result.cost),
@@ -198,15 +196,6 @@ class Task:
             seconds=time.perf_counter() - start,
         )
         return row
-
-
-def _upper_bound(targets, N) -> float:
-    try:
-        from .bounds import upper_bound
-    except ImportError as exc:  # bounds.py is optional for sweeps run with bound=False
-        raise ImportError(f"the Theorem 3 bound needs mtcontrol.bounds ({exc}); "
-                          "run the tasks with bound=False") from exc
-    return float(upper_bound(targets, N).value)
 
 
 def run_task(task: Task) -> dict:
@@ -259,13 +248,14 @@ class ResultStore:
 
     def __enter__(self) -> "ResultStore":
         self.directory.mkdir(parents=True, exist_ok=True)
+        import fcntl  # POSIX only: imported here so that the package loads everywhere
         self._lock = open(self.directory / LOCK_NAME, "a")
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self._lock.close()
             self._lock = None
-            raise ValueError(f"{self.directory} is in use by another running sweep") from None
+            raise InvalidInputError(f"{self.directory} is in use by another running sweep") from None
         try:
             self._load()
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -306,7 +296,7 @@ class ResultStore:
         if old is not None:
             if not rows_equal(old, row):
                 where = f", line {number}" if number else ""
-                raise ValueError(f"{self.path}{where}: two different rows for the same task "
+                raise InvalidInputError(f"{self.path}{where}: two different rows for the same task "
                                  f"{dict(zip(TASK_FIELDS, key))}")
             return
         self.rows[key] = row
@@ -315,8 +305,8 @@ class ResultStore:
         """Add a row and make it durable: one ``write`` of the whole line, then ``fsync``."""
         missing = [f for f in ROW_FIELDS if f not in row]
         if missing:
-            raise ValueError(f"row lacks the fields {missing}")
-        data = (json.dumps(row, separators=(",", ":")) + "\n").encode()
+            raise InvalidInputError(f"row lacks the fields {missing}")
+        data = (_row_json(row) + "\n").encode()
         view = memoryview(data)
         while view:
             view = view[os.write(self._fd, view):]
@@ -334,11 +324,11 @@ class ResultStore:
         step leaves the previous, complete file.
         """
         rows = self.canonical_rows()
-        text = "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in rows)
-        _atomic_write(self.path, text)
+        text = "".join(_row_json(r) + "\n" for r in rows)
+        atomic_write_text(self.path, text)
         os.close(self._fd)  # the old inode is gone; append to the new one
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
-        _atomic_write(self.directory / CSV_NAME, _csv_text(rows))
+        atomic_write_text(self.directory / CSV_NAME, _csv_text(rows))
 
 
 def _parse_row(line: bytes):
@@ -367,7 +357,7 @@ def _scan(data: bytes, path):
         if row is None:
             if number == len(lines) and not tail:
                 return rows, good, "is not a complete row"
-            raise ValueError(f"{path}, line {number}: not a complete result row "
+            raise InvalidInputError(f"{path}, line {number}: not a complete result row "
                              "(only the last line can be left incomplete by a kill); "
                              "fix or remove the line")
         rows.append(row)
@@ -375,22 +365,12 @@ def _scan(data: bytes, path):
     return rows, good, ("has no final newline" if tail else None)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+def _row_json(row: dict) -> str:
+    """One row as a line of strict JSON."""
+    return json.dumps(jsonable(row), separators=(",", ":"), allow_nan=False)
 
 
 def _csv_text(rows) -> str:
-    import io
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(ROW_FIELDS)
@@ -542,15 +522,15 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
     tasks = list(tasks)
     for i, task in enumerate(tasks):
         if not isinstance(task, Task):
-            raise ValueError(f"tasks[{i}] is not a mtcontrol.sweep.Task "
+            raise InvalidInputError(f"tasks[{i}] is not a mtcontrol.sweep.Task "
                              f"(got {type(task).__name__})")
     seen = {}
     for i, task in enumerate(tasks):
         if task.key in seen:
-            raise ValueError(f"tasks[{i}] repeats tasks[{seen[task.key]}] ({task.describe()})")
+            raise InvalidInputError(f"tasks[{i}] repeats tasks[{seen[task.key]}] ({task.describe()})")
         seen[task.key] = i
     if scheduler is not None and workers is not None:
-        raise ValueError("give either workers (local processes) or scheduler (Dask), not both")
+        raise InvalidInputError("give either workers (local processes) or scheduler (Dask), not both")
     if workers is None:
         workers = default_workers()
     _check_int("workers", workers, 0, "run_sweep")

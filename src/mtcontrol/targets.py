@@ -14,11 +14,16 @@ from typing import NamedTuple, Sequence
 
 import control
 import numpy as np
-import scipy.linalg
 import scipy.signal
+
+from .exceptions import InvalidInputError
+from .lti import h2_squared
 
 __all__ = [
     "Target",
+    "Plant",
+    "as_system",
+    "as_plant",
     "as_target",
     "as_targets",
     "random_targets",
@@ -52,23 +57,33 @@ class Target(NamedTuple):
 
 def _matrix(value, name: str, label: str) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=float)
+        arr = np.array(value)
+        if np.iscomplexobj(arr):
+            if np.any(arr.imag != 0):
+                raise InvalidInputError(f"{label}: {name} has complex entries")
+            arr = arr.real
+        arr = arr.astype(float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{label}: {name} is not a numeric matrix ({exc})") from None
+        if isinstance(exc, InvalidInputError):
+            raise
+        raise InvalidInputError(f"{label}: {name} is not a numeric matrix ({exc})") from None
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     if arr.ndim == 1:
         # A bare vector: a row for C, a column for B, a 1x1 for a scalar A.
         arr = arr.reshape(1, -1) if name == "C" else arr.reshape(-1, 1)
     if arr.ndim != 2:
-        raise ValueError(f"{label}: {name} must be a 2-D matrix, got shape {arr.shape}")
+        raise InvalidInputError(f"{label}: {name} must be a 2-D matrix, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{label}: {name} has NaN or inf entries")
+        raise InvalidInputError(f"{label}: {name} has NaN or inf entries")
     return arr
 
 
-def as_target(system, label: str = "target") -> Target:
-    """Validate one target and return it as a float64 :class:`Target`.
+def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
+    """Validate one continuous-time, strictly proper system as a float64 :class:`Target`.
+
+    The one validator of every system the package takes: targets (``stable=True``),
+    plants and controllers of loops (``stable=False``).
 
     Parameters
     ----------
@@ -76,35 +91,38 @@ def as_target(system, label: str = "target") -> Target:
         The desired system.  Tuples are ``(A, B, C)`` or ``(A, B, C, D)`` with ``D = 0``.
     label : str
         Name used in error messages (for example ``"target 3"``).
+    stable : bool
+        Require ``A`` to be Hurwitz.
 
     Raises
     ------
-    ValueError
-        If the system is discrete time, has a nonzero feedthrough, NaN/inf entries,
-        inconsistent shapes, or is not Hurwitz (the offending eigenvalue is named).
+    InvalidInputError
+        If the system is discrete time, has a nonzero feedthrough, complex, NaN or inf
+        entries, inconsistent shapes, or (with ``stable``) is not Hurwitz (the offending
+        eigenvalue is named).
     """
     feedthrough = None
     if isinstance(system, control.TransferFunction):
         system = control.ss(system)
     if isinstance(system, control.StateSpace):
         if not system.isctime():
-            raise ValueError(f"{label}: discrete-time systems are not supported (dt={system.dt})")
+            raise InvalidInputError(f"{label}: discrete-time systems are not supported (dt={system.dt})")
         A, B, C, feedthrough = system.A, system.B, system.C, system.D
     elif isinstance(system, scipy.signal.StateSpace):
         if system.dt is not None:
-            raise ValueError(f"{label}: discrete-time systems are not supported (dt={system.dt})")
+            raise InvalidInputError(f"{label}: discrete-time systems are not supported (dt={system.dt})")
         A, B, C, feedthrough = system.A, system.B, system.C, system.D
     elif isinstance(system, dict):
         try:
             A, B, C = system["A"], system["B"], system["C"]
         except KeyError as exc:
-            raise ValueError(f"{label}: missing key {exc} (need A, B, C)") from None
+            raise InvalidInputError(f"{label}: missing key {exc} (need A, B, C)") from None
         feedthrough = system.get("D")
     elif isinstance(system, (tuple, list)) and len(system) in (3, 4):
         A, B, C = system[:3]
         feedthrough = system[3] if len(system) == 4 else None
     else:
-        raise ValueError(
+        raise InvalidInputError(
             f"{label}: expected a control.StateSpace, scipy.signal.StateSpace or an "
             f"(A, B, C) tuple, got {type(system).__name__}"
         )
@@ -113,26 +131,43 @@ def as_target(system, label: str = "target") -> Target:
     C = _matrix(C, "C", label)
     n = A.shape[0]
     if A.shape != (n, n) or n == 0:
-        raise ValueError(f"{label}: A must be square and nonempty, got shape {A.shape}")
+        raise InvalidInputError(f"{label}: A must be square and nonempty, got shape {A.shape}")
     if B.shape[0] != n:
-        raise ValueError(f"{label}: B has {B.shape[0]} rows but A is {n}x{n}")
+        raise InvalidInputError(f"{label}: B has {B.shape[0]} rows but A is {n}x{n}")
     if C.shape[1] != n:
-        raise ValueError(f"{label}: C has {C.shape[1]} columns but A is {n}x{n}")
+        raise InvalidInputError(f"{label}: C has {C.shape[1]} columns but A is {n}x{n}")
     if feedthrough is not None:
         Dm = _matrix(feedthrough, "D", label)
         if Dm.size and np.any(Dm != 0):
-            raise ValueError(
+            raise InvalidInputError(
                 f"{label}: nonzero feedthrough D (max |D| = {np.max(np.abs(Dm)):.3g}); "
                 "its H2 norm is infinite, so it cannot be approximated"
             )
+    if not stable:
+        return Target(A, B, C)
     eigs = np.linalg.eigvals(A)
     worst = eigs[np.argmax(eigs.real)]
     if worst.real >= 0:
-        raise ValueError(
+        raise InvalidInputError(
             f"{label} is not stable: eigenvalue {worst:.6g} has real part >= 0 "
             "(its H2 norm is infinite)"
         )
     return Target(A, B, C)
+
+
+def as_target(system, label: str = "target") -> Target:
+    """Validate one target (stable, strictly proper): :func:`as_system` with ``stable=True``."""
+    return as_system(system, label, stable=True)
+
+
+class Plant(Target):
+    """A validated plant ``(A, B, C)`` (strictly proper, continuous time, any stability)."""
+
+
+def as_plant(system, label: str = "plant") -> Plant:
+    """Validate a plant: like a target, but it may be unstable (that is why it is
+    controlled)."""
+    return Plant(*as_system(system, label, stable=False))
 
 
 def as_targets(targets: Sequence) -> list[Target]:
@@ -149,14 +184,14 @@ def as_targets(targets: Sequence) -> list[Target]:
     try:
         items = list(targets)
     except TypeError:
-        raise ValueError(f"targets must be a sequence of systems, got {type(targets).__name__}") from None
+        raise InvalidInputError(f"targets must be a sequence of systems, got {type(targets).__name__}") from None
     if not items:
-        raise ValueError("targets is empty: at least one target system is needed")
+        raise InvalidInputError("targets is empty: at least one target system is needed")
     out = [as_target(t, f"target {i}") for i, t in enumerate(items)]
     m, p = out[0].m, out[0].p
     for i, t in enumerate(out):
         if (t.m, t.p) != (m, p):
-            raise ValueError(
+            raise InvalidInputError(
                 f"target {i} has {t.m} inputs and {t.p} outputs, but target 0 has "
                 f"{m} inputs and {p} outputs: all targets must share them"
             )
@@ -175,12 +210,6 @@ def h2_norm_squared(target: Target) -> float:
     matrix is zero, the trivial value the multi-task cost must beat.
     """
     return h2_squared(*as_target(target))
-
-
-def h2_squared(A, B, C) -> float:
-    """``tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for internal realizations)."""
-    P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-    return float(np.trace(C @ P @ C.T))
 
 
 def _rss_poles(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -268,7 +297,7 @@ def random_targets(
     """
     for name, value in (("M", M), ("n", n), ("inputs", inputs), ("outputs", outputs)):
         if int(value) != value or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+            raise InvalidInputError(f"{name} must be a positive integer, got {value!r}")
     rng = np.random.default_rng(seed)
     return [
         to_statespace(_random_target(int(n), int(inputs), int(outputs), rng))

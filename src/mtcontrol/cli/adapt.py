@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-
-
-from ..adapt import adapt
-from ..fit import METHODS, FitResult, fit
-from ..io import read_json
-from ..targets import as_targets
+from ..adaptation import adapt
+from ..fitting import METHODS, fit
+from ..io import load_target
+from ..results import FitResult
 from .common import format_table
 
 
@@ -38,26 +35,9 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def read_target(path):
-    """The single target of ``TARGET.json`` (an object or a one-element list)."""
-    path = Path(path)
-    data = read_json(path, "target file")
-    if isinstance(data, dict) and "targets" in data:
-        data = data["targets"]
-    if isinstance(data, dict):
-        data = [data]
-    if not isinstance(data, list) or len(data) != 1 or not isinstance(data[0], dict):
-        raise ValueError(f"target file {path}: expected one {{A, B, C}} object or a "
-                         f"one-element list of them")
-    try:
-        return as_targets(data)[0]
-    except ValueError as exc:
-        raise ValueError(f"target file {path}: {exc}") from None
-
-
 def run(args) -> int:
     result = FitResult.load(args.result)
-    target = read_target(args.target)
+    target = load_target(args.target)
     adapted = adapt(result, target, restarts=args.restarts, seed=args.seed)
     joint = None
     if not args.no_joint:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
-from pathlib import Path
 
 from ..bounds import (impulse_lower_bound, impulse_peak_error, l1_error, scalar_l1_lower_bound,
                       upper_bound)
+from .._validation import check_positive_int
+from ..fitting import fit
+from ..io import write_json
 from .common import add_target_arguments, read_targets
 
 NOT_SCALAR = "targets are not first-order SISO with b c > 0"
@@ -61,8 +62,7 @@ def _theorem5(targets):
 
 def run(args) -> int:
     targets = read_targets(args)
-    if args.order < 1:
-        raise ValueError(f"--order must be a positive integer, got {args.order}")
+    check_positive_int("--order", args.order)
     ub = upper_bound(targets, args.order)
     t4 = impulse_lower_bound(targets)
     t5 = _theorem5(targets)
@@ -91,16 +91,11 @@ def run(args) -> int:
     print(f"M = {ub.M} targets, controller order N = {ub.N}\n")
     print(format_rows(rows))
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(record, indent=1, default=_json_default))
-        print(f"\nsaved {path}")
+        print(f"\nsaved {write_json(args.json, record)}")
     return 0
 
 
 def _fit_rows(args, targets, ub, t5, record):
-    from ..fit import fit
-
     init = ub.construction.as_init() if math.isfinite(ub.construction.cost) else None
     result = fit(targets, args.order, seed=args.seed, restarts=max(args.restarts, 1),
                  maxiter=args.maxiter, init=init, progress=not args.no_progress)
@@ -131,7 +126,3 @@ def format_rows(rows) -> str:
     return "\n".join(lines)
 
 
-def _json_default(obj):
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"cannot write {type(obj).__name__} as JSON")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..fit import METHODS, fit
+from ..fitting import METHODS, fit
 from ..targets import h2_norm_squared
 from .common import add_target_arguments, format_table, read_targets
 

@@ -7,10 +7,11 @@ import sys
 import time
 from pathlib import Path
 
-from ..experiments import (FIGURES, PROTOCOLS, box_summary, expand_figures, figure_tasks,
+from ..experiments import (FIGURES, PAPER, PROTOCOLS, box_summary, expand_figures, figure_tasks,
                            mean_summary, rows_for)
-from ..fit import METHODS
-from ..sweep import DEFAULT_METHOD
+from ..fitting import DEFAULT_METHOD, METHODS
+from ..plots import box_plot, mean_plot
+from ..sweep import run_sweep
 from .common import format_table
 
 DESCRIPTION = """\
@@ -66,7 +67,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..sweep import run_sweep
     figures = expand_figures(args.figure)
     if args.no_bound and "fig5" in figures:
         raise ValueError("fig5 plots the Theorem 3 bound: drop --no-bound")
@@ -132,8 +132,6 @@ def report(figure: str, rows) -> str:
 
 def plot(figure: str, rows, path, args) -> Path:
     """Draw one figure from the sweep's rows; return the PNG's path."""
-    from ..plots import box_plot, mean_plot
-    from ..experiments import PAPER
     own = [r for r in rows if r["experiment"] == FIGURES[figure]]
     sets = len({r["set_index"] for r in own})
     if figure == "fig5":

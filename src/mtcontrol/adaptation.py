@@ -10,37 +10,35 @@ the gains ``D = sigmoid(z)``, the equilibrium ``x_eq = softplus(z)`` and the bia
 
 from __future__ import annotations
 
-import json
 import math
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from ._defaults import Z_MAX
+from ._progress import progress_callback
+from ._validation import check_positive_int, check_seed
 from .controller import NeuralController
-from .fit import (FitResult, TaskViews, _check_positive_int, _jsonable, batch_trust_region,
-                  halving_schedule, progress_callback)
-from .io import targets_to_json
-from .objective import MultiTaskObjective
-from .targets import Target, as_target, h2_norm_squared
+from .exceptions import InvalidInputError
+from .multitask_objective import MultiTaskObjective
+from .optimize import batch_trust_region, halving_schedule
+from .results import STATUS_MESSAGES, AdaptResult, FitResult
+from .targets import as_target, h2_norm_squared
 
-__all__ = ["adapt", "AdaptResult", "BiasObjective"]
-
-#: Version of the JSON format written by :meth:`AdaptResult.save`.
-ADAPT_FORMAT_VERSION = 1
+__all__ = ["adapt", "BiasObjective"]
 
 
 class BiasObjective:
     """The H2 error of one target as a function of the pre-activation only.
 
     ``W``, ``B``, ``C`` are held fixed; parameter vectors are ``zeta`` (N,) with
-    ``z = z_max tanh(zeta / z_max)`` as in :class:`~mtcontrol.objective.MultiTaskObjective`,
+    ``z = z_max tanh(zeta / z_max)`` as in
+    :class:`~mtcontrol.multitask_objective.MultiTaskObjective`,
     whose batched :meth:`evaluate` does the work.  ``evaluate(X)`` returns the costs (K,)
     and gradients (K, N), ``inf`` where ``-I + D W`` is not Hurwitz.
     """
 
-    def __init__(self, controller: NeuralController, target, *, z_max=20.0):
+    def __init__(self, controller: NeuralController, target, *, z_max=Z_MAX):
         self.controller = controller
         self.objective = MultiTaskObjective([target], controller.N, z_max=z_max)
         o = self.objective
@@ -57,73 +55,6 @@ class BiasObjective:
     def evaluate(self, zetas):
         costs, grads = self.objective.evaluate(self.full(zetas))
         return costs, grads[:, self._z]
-
-
-@dataclass
-class AdaptResult(TaskViews):
-    """The outcome of :func:`adapt`.
-
-    Attributes
-    ----------
-    controller : NeuralController
-        The controller that was adapted -- the very object of the input result: ``W``,
-        ``B`` and ``C`` are not touched.
-    target : Target
-        The new task.
-    pre_activation : (N,) ndarray
-        The fitted ``z``; ``D = sigmoid(z)``, ``x_eq = softplus(z)``, ``bias = z - W x_eq``.
-    h2_error : float
-        ``||Sigma^D - Sigma^L||_H2^2`` at the fitted bias.
-    trivial : float
-        ``||Sigma^D||_H2^2``, the error of a zero controller.  The fixed ``C`` does not
-        allow a zero output, so beating it is not automatic.
-    success : bool
-        Whether the error is below ``trivial``.
-    """
-
-    controller: NeuralController
-    target: Target
-    pre_activation: np.ndarray
-    h2_error: float
-    trivial: float
-    z_max: float
-    success: bool
-    message: str
-    nit: int
-    seconds: float
-    info: dict = field(default_factory=dict)
-
-    @property
-    def relative_error(self) -> float:
-        return self.h2_error / self.trivial if self.trivial > 0 else math.inf
-
-    def __repr__(self) -> str:
-        return (f"AdaptResult(h2_error={self.h2_error:.6g}, trivial={self.trivial:.6g}, "
-                f"N={self.N}, success={self.success})")
-
-    def to_dict(self) -> dict:
-        """JSON-ready form (format ``mtcontrol.AdaptResult``, version 1)."""
-        t = self.target
-        return {
-            "format": "mtcontrol.AdaptResult", "version": ADAPT_FORMAT_VERSION,
-            "h2_error": float(self.h2_error), "trivial": float(self.trivial),
-            "pre_activation": self.pre_activation.tolist(), "D": self.D.tolist(),
-            "bias": self.bias.tolist(), "x_eq": self.x_eq.tolist(),
-            "target": targets_to_json([t])[0],
-            "W": self.controller.W.tolist(), "B": self.controller.B.tolist(),
-            "C": self.controller.C.tolist(),
-            "z_max": None if math.isinf(self.z_max) else float(self.z_max),
-            "success": bool(self.success), "message": self.message, "nit": int(self.nit),
-            "seconds": float(self.seconds),
-            "info": _jsonable(self.info),
-        }
-
-    def save(self, path) -> Path:
-        """Write :meth:`to_dict` as JSON (parents created)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=1))
-        return path
 
 
 def _starts(problem: BiasObjective, train_z, restarts, rng, pool=512):
@@ -145,7 +76,7 @@ def _starts(problem: BiasObjective, train_z, restarts, rng, pool=512):
         axis = np.linspace(-zm, zm, {1: 101, 2: 41, 3: 17}[N])
         cand.append(np.stack(np.meshgrid(*([axis] * N), indexing="ij"), -1).reshape(-1, N))
     Z = np.clip(np.vstack(cand), -zm, zm)
-    X = problem.objective.zeta_for(Z)
+    X = problem.objective.zeta_from_z(Z)
     costs, _ = problem.evaluate(X)
     ok = np.flatnonzero(np.isfinite(costs))
     order = ok[np.argsort(costs[ok], kind="stable")]
@@ -169,13 +100,13 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
     Parameters
     ----------
     result : FitResult or NeuralController
-        A fitted controller (a :class:`~mtcontrol.fit.FitResult` also supplies the
+        A fitted controller (a :class:`~mtcontrol.results.FitResult` also supplies the
         training tasks' pre-activations as starts and its ``z_max``).
     new_target : control.StateSpace, scipy.signal.StateSpace or (A, B, C)
         The new task: stable, strictly proper, with the controller's input and output
         sizes.
     restarts : int
-        Local runs (trust-region, :func:`mtcontrol.fit.batch_trust_region`, pruned by
+        Local runs (trust-region, :func:`mtcontrol.optimize.batch_trust_region`, pruned by
         successive halving to 4) from diverse low points of a screened pool (training
         ``z``'s, random draws and, for ``N <= 3``, a grid).
     seed : int
@@ -202,15 +133,16 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
     elif isinstance(result, NeuralController):
         controller, train_z = result, np.zeros((0, result.N))
     else:
-        raise ValueError(f"result must be a FitResult or a NeuralController, "
+        raise InvalidInputError(f"result must be a FitResult or a NeuralController, "
                          f"got {type(result).__name__}")
-    z_max = 20.0 if z_max is None else float(z_max)
+    z_max = Z_MAX if z_max is None else z_max
     target = as_target(new_target, "new target")
     if (target.m, target.p) != (controller.m, controller.p):
-        raise ValueError(f"new target has {target.m} inputs and {target.p} outputs, but the "
+        raise InvalidInputError(f"new target has {target.m} inputs and {target.p} outputs, but the "
                          f"controller has {controller.m} inputs and {controller.p} outputs")
-    restarts = _check_positive_int("restarts", restarts)
-    maxiter = _check_positive_int("maxiter", maxiter)
+    restarts = check_positive_int("restarts", restarts)
+    maxiter = check_positive_int("maxiter", maxiter)
+    seed = check_seed("seed", seed)
     problem = BiasObjective(controller, target, z_max=z_max)
     rng = np.random.default_rng(seed)
     x0, feasible, pooled = _starts(problem, train_z, restarts, rng)
@@ -218,9 +150,8 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
     info = {"pool": pooled, "feasible_pool": feasible}
     if x0.shape[0] == 0:
         return AdaptResult(controller, target, np.full(controller.N, np.nan), math.inf,
-                           trivial, z_max, False,
-                           "no pre-activation tried makes -I + D W Hurwitz", 0,
-                           time.perf_counter() - start, info)
+                           trivial, z_max, False, STATUS_MESSAGES[3], 0,
+                           time.perf_counter() - start, info, status=3)
     with progress_callback(progress, "adapt", maxiter) as callback:
         # Plain (unscaled) regions: z is a bounded coordinate, and good biases can sit in
         # narrow slivers of the Hurwitz set where relative steps keep failing.
@@ -229,13 +160,15 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
         run = batch_trust_region(problem, x0, maxiter=maxiter, scaled=False,
                                  prune=halving_schedule(len(x0), maxiter), callback=callback)
     best = int(np.argmin(run.cost))
-    z = problem.objective.pre_activation(run.x[best])
+    z = problem.objective.z_from_zeta(run.x[best])
     error = float(run.cost[best])
     info["run_errors"] = run.cost.tolist()
-    success = error < trivial
+    converged = bool(run.converged[best])
+    status = 0 if converged else 1
     message = (f"H2 error {error:.6g} is {error / trivial:.3g} of the trivial value "
                f"{trivial:.6g}" if trivial > 0 else f"H2 error {error:.6g}")
-    if not success:
+    if not error < trivial:
         message += ": no bias found that beats a zero controller with this W, B, C"
-    return AdaptResult(controller, target, z, error, trivial, z_max, success, message,
-                       int(run.nit[best]), time.perf_counter() - start, info)
+    message += f"; {STATUS_MESSAGES[status]}"
+    return AdaptResult(controller, target, z, error, trivial, z_max, converged, message,
+                       int(run.nit[best]), time.perf_counter() - start, info, status=status)

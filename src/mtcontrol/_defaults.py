@@ -1,0 +1,23 @@
+"""Default values used in more than one place, each written once."""
+
+from __future__ import annotations
+
+__all__ = ["Z_MAX", "HURWITZ_MARGIN", "BLOWUP", "SIM_RTOL", "SIM_ATOL", "STIFF_METHOD"]
+
+#: Bound on the pre-activations, ``|z_i| < Z_MAX``.  Larger ``z`` saturates ``D`` into
+#: 0/1 masks and makes ``x_eq = softplus(z)`` and the command offset ``C x_eq`` huge;
+#: 20 keeps ``D`` within 2e-9 of the ends of the open interval (0, 1).
+Z_MAX = 20.0
+
+#: A matrix whose spectral abscissa is above ``-HURWITZ_MARGIN`` counts as unstable.
+HURWITZ_MARGIN = 1e-9
+
+#: A simulated loop has diverged once its plant state exceeds this many times its
+#: initial size.
+BLOWUP = 1e3
+
+#: Tolerances and method of the nonlinear closed-loop simulations (stiff: the aircraft
+#: loop has a pole near -526).
+SIM_RTOL = 1e-8
+SIM_ATOL = 1e-10
+STIFF_METHOD = "Radau"

@@ -1,0 +1,213 @@
+"""Fitting the neural controller to a set of targets: :func:`fit`.
+
+:func:`fit` minimizes the multi-task H2 cost (paper eq. 5) over ``W``, ``B``, ``C`` and
+the per-task pre-activations ``z_i`` (``D_i = sigmoid(z_i)``, Theorem 1's coordinate),
+and returns a :class:`~mtcontrol.results.FitResult`.  Three methods (:data:`METHODS`):
+
+``"multistart"`` (default)
+    Starts (the Theorem 3 construction and random ones with self-inhibited neurons,
+    :mod:`mtcontrol.starts`; how many and how long:
+    :func:`~mtcontrol.starts.default_budget`) run as one batch by a trust-region SR1
+    method (:func:`~mtcontrol.optimize.batch_trust_region`) with periodic
+    finite-difference Hessians, in the coordinates ``arcsinh(theta)``
+    (:class:`~mtcontrol.optimize.SinhCoordinates`), pruned by successive halving to the
+    2 best, which run on to ``maxiter``.  The problem is strongly non-convex and its
+    good minima lie far out (fast neurons, saturated gains), along valleys in which
+    parameters grow by orders of magnitude; on random target sets this finds lower
+    costs than 20 BFGS runs of 3000 iterations in a small fraction of their time
+    (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``).
+``"bfgs"``
+    Quasi-Newton from several random starts run as one batch
+    (:func:`~mtcontrol.optimize.batch_bfgs`), the best one kept.
+``"paper-gd"``
+    The paper's procedure: plain gradient descent on ``(W, B, C, D_i)`` with the
+    Theorem 2 gradient (:class:`PaperCoordinates`), ``D_i`` kept inside
+    ``[sigmoid(-z_max), sigmoid(z_max)]``.
+
+All of them reject (or shorten) any step that leaves the set where every
+``-I + D_i W`` is Hurwitz (the objective is ``inf`` outside it), so every accepted
+iterate, and the result, has finite cost.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ._defaults import Z_MAX
+from ._progress import progress_callback
+from ._validation import check_choice, check_positive_int, check_seed
+from .activation import logit, sigmoid
+from .closed_loop_fit import fit_closed_loop
+from .exceptions import InvalidInputError
+from .multitask_objective import MultiTaskObjective
+from .optimize import (SinhCoordinates, batch_bfgs, batch_gradient_descent, batch_trust_region,
+                       halving_schedule)
+from .results import FitResult
+from .starts import default_budget, halving_cuts, initial_point, random_starts, structured_starts
+
+__all__ = ["fit", "METHODS", "DEFAULT_METHOD", "PaperCoordinates"]
+
+#: The optimizers of :func:`fit`.
+METHODS = ("multistart", "bfgs", "paper-gd")
+
+#: The method of :func:`fit` when none is given.
+DEFAULT_METHOD = METHODS[0]
+
+
+class PaperCoordinates:
+    """The objective in the paper's coordinates ``(W, B, C, D_1..D_M)``.
+
+    ``D`` is projected onto ``[sigmoid(-z_max), sigmoid(z_max)]``, so ``|z| <= z_max``
+    holds for every iterate, as in the other method.
+    """
+
+    def __init__(self, objective: MultiTaskObjective):
+        self.objective = objective
+        self.n_params = objective.n_params
+        zm = min(objective.z_max, 35.0)
+        self.lo, self.hi = sigmoid(-zm), sigmoid(zm)
+        self._d = slice(objective.n_params - objective.M * objective.N, None)
+
+    def to_paper(self, theta):
+        x = np.array(theta, dtype=float)
+        x[..., self._d] = sigmoid(self.objective.z_from_zeta(theta[..., self._d]))
+        return x
+
+    def from_paper(self, x):
+        theta = np.array(x, dtype=float)
+        D = np.clip(x[..., self._d], self.lo, self.hi)
+        theta[..., self._d] = self.objective.zeta_from_z(logit(D))
+        return theta
+
+    def evaluate(self, x):
+        x = np.array(x, dtype=float)
+        outside = np.any((x[:, self._d] < self.lo) | (x[:, self._d] > self.hi), axis=1)
+        costs, grads = self.objective.evaluate(self.from_paper(x))
+        # Chain back from zeta to D: dJ/dD = dJ/dzeta / (dzeta/dD).
+        D = x[:, self._d]
+        z = logit(np.clip(D, self.lo, self.hi))
+        dzeta_dD = 1.0 / (D * (1 - D))
+        if not np.isinf(self.objective.z_max):
+            dzeta_dD = dzeta_dD / np.maximum(1 - (z / self.objective.z_max) ** 2, 1e-300)
+        grads[:, self._d] = grads[:, self._d] / dzeta_dD
+        costs = np.where(outside, np.inf, costs)
+        return costs, grads
+
+
+def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=None,
+        weights=None, z_max=Z_MAX, init=None, plants=None, progress=False) -> FitResult:
+    """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
+
+    Parameters
+    ----------
+    targets : sequence
+        ``M`` stable, strictly proper targets with common input/output sizes
+        (control.StateSpace, scipy.signal.StateSpace or ``(A, B, C)`` tuples).
+    N : int
+        Controller order (number of neurons).
+    seed : int
+        Seed of the random starts; the result is deterministic for a given seed.
+    method : {"multistart", "bfgs", "paper-gd"}
+        See :mod:`mtcontrol.fitting`.
+    maxiter : int, optional
+        Iterations of the longest-running start (default:
+        :func:`~mtcontrol.starts.default_budget` for
+        ``"multistart"``, 2000 for BFGS, 20000 for gradient descent).
+    restarts : int, optional
+        Number of starts, run as one batch (default:
+        :func:`~mtcontrol.starts.default_budget` for
+        ``"multistart"``, 8 otherwise); the best result is kept.
+    weights : None, "relative" or (M,) array_like
+        Task weights (:func:`mtcontrol.objective.resolve_weights`); ``None`` is the paper's.
+        ``"relative"`` divides each term by the squared H2 norm of the system it
+        approximates: the target, or with ``plants`` the desired closed loop.
+    z_max : float
+        Bound on the pre-activations ``|z_i|`` (``inf`` for none).  Large ``z`` saturates
+        ``D`` into 0/1 masks and makes ``x_eq = softplus(z)`` and the offset ``C x_eq``
+        huge, which is bad for the nonlinear controller; 20 keeps ``D`` within 2e-9 of
+        the open interval's ends.
+    init : FitResult, mapping or list of them, optional
+        Extra starting points (see :func:`~mtcontrol.starts.initial_point`), run beside
+        the random ones
+        (and never pruned before the random ones that do worse).
+    plants : sequence of control.StateSpace, optional
+        One plant per target: fit the closed loops instead of the controllers
+        (:func:`mtcontrol.fit_closed_loop`).
+    progress : bool
+        Show a tqdm progress bar over iterations.
+
+    Returns
+    -------
+    FitResult
+
+    Examples
+    --------
+    >>> import mtcontrol
+    >>> targets = mtcontrol.random_targets(3, n=2, seed=0)
+    >>> result = mtcontrol.fit(targets, N=2, seed=0, restarts=4, maxiter=50)
+    >>> result.pre_activation.shape
+    (3, 2)
+    """
+    start_time = time.perf_counter()
+    N = check_positive_int("N", N)
+    seed = check_seed("seed", seed)
+    check_choice("method", method, METHODS)
+    if restarts is not None:
+        restarts = check_positive_int("restarts", restarts)
+    if maxiter is not None:
+        maxiter = check_positive_int("maxiter", maxiter)
+    if plants is not None:
+        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter or 2000,
+                               restarts=restarts or 8, weights=weights, z_max=z_max,
+                               init=init, progress=progress)
+    objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
+    if method == "multistart":
+        budget = default_budget(objective.M, N)
+        restarts = restarts or budget[0]
+        maxiter = maxiter or budget[1]
+    else:
+        restarts = restarts or 8
+        maxiter = maxiter or (2000 if method == "bfgs" else 20000)
+    rng = np.random.default_rng(seed)
+    if method == "multistart":
+        # Starts with self-inhibition (fast neurons) and spread gains reach the deep
+        # minima far more often than small random ones (benchmarks/RESULTS.md).
+        x0 = np.vstack([structured_starts(objective),
+                        random_starts(objective, restarts, rng, self_inhibition=(0.5, 50.0),
+                                      z_scale=3.0)])[:restarts]
+    else:
+        x0 = random_starts(objective, restarts, rng)
+    if init is not None:
+        inits = init if isinstance(init, (list, tuple)) else [init]
+        extra = np.vstack([initial_point(objective, i)[None] for i in inits])
+        bad = np.flatnonzero(~np.isfinite(objective.evaluate(extra)[0]))
+        if bad.size:
+            raise InvalidInputError(f"init {int(bad[0])}: some -I + D_i W is not Hurwitz, so its "
+                             "cost is infinite and it cannot start a fit")
+        x0 = np.vstack([x0, extra])
+
+    info = {"restarts": restarts, "maxiter": maxiter}
+    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
+        if method == "multistart":
+            schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), N))
+            view = SinhCoordinates(objective)
+            run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
+                                     prune=schedule, scaled=False, callback=callback)
+            info["schedule"] = schedule
+            x_best_all = view.to_theta(run.x)
+        elif method == "bfgs":
+            run = batch_bfgs(objective, x0, maxiter=maxiter, callback=callback)
+            x_best_all = run.x
+        else:
+            view = PaperCoordinates(objective)
+            run = batch_gradient_descent(view, view.to_paper(x0), maxiter=maxiter,
+                                         callback=callback)
+            x_best_all = view.from_paper(run.x)
+    best = int(np.argmin(run.cost))
+    info["restart_costs"] = run.cost.tolist()
+    return FitResult.from_objective(objective, x_best_all[best], method=method, seed=seed,
+                                    converged=bool(run.converged[best]),
+                                    nit=int(run.nit[best]), history=run.history,
+                                    start_time=start_time, info=info)

@@ -1,0 +1,174 @@
+"""Closed loops of plants with linear and with linearized neural controllers.
+
+Conventions (the paper's Fig. 2): a plant ``(A_p, B_p, C_p)`` and a controller
+``(A_K, B_K, C_K)`` are interconnected as::
+
+    x_p' = A_p x_p + B_p u,   y = C_p x_p,   u = C_K x_K + w,   x_K' = A_K x_K + B_K y,
+
+so the loop is ``A_cl = [[A_p, B_p C_K], [B_K C_p, A_K]]``, ``B_cl = [B_p; 0]``,
+``C_cl = [C_p, 0]``: an impulse enters the plant input through ``w`` and the plant
+output ``y`` is observed.  Used as a controller, the neural controller's command is its
+output relative to its equilibrium output, ``u = C x - C x_eq + w``; its linearization
+``(-I + D_i W, B, C)`` gives the *linearized neural loop* and the network itself the
+*nonlinear neural loop*.
+
+This module builds the loops (:func:`feedback_loop`, :func:`neural_loop`, :func:`loops`)
+and judges them (:func:`loop_errors`); their poles are :func:`mtcontrol.lti.poles`.
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import scipy.linalg
+
+from .controller import NeuralController
+from .exceptions import InvalidInputError
+from .lti import h2_squared, spectral_abscissa
+from .targets import Plant, Target, as_plant
+
+__all__ = ["as_plants", "as_controller", "loop_matrices", "feedback_loop", "neural_loop",
+           "loops", "loop_errors"]
+
+
+def as_plants(plants, M=None, *, m=None, p=None) -> list[Plant]:
+    """Validate a sequence of plants (a dict is taken in its order).
+
+    Parameters
+    ----------
+    plants : sequence or dict of control.StateSpace or (A, B, C)
+    M : int, optional
+        Required number of plants (one per target).
+    m, p : int, optional
+        The controller's input and output sizes: each plant must have ``m`` outputs and
+        ``p`` inputs.
+    """
+    if isinstance(plants, dict):
+        plants = list(plants.values())
+    if isinstance(plants, (control.StateSpace, Target)):
+        plants = [plants]
+    items = list(plants)
+    if M is not None and len(items) != M:
+        raise InvalidInputError(f"need one plant per target: got {len(items)} plants for {M} targets")
+    out = [as_plant(P, f"plant {i}") for i, P in enumerate(items)]
+    for i, P in enumerate(out):
+        if m is not None and P.C.shape[0] != m:
+            raise InvalidInputError(f"plant {i} has {P.C.shape[0]} outputs but the controller has "
+                             f"{m} inputs")
+        if p is not None and P.B.shape[1] != p:
+            raise InvalidInputError(f"plant {i} has {P.B.shape[1]} inputs but the controller has "
+                             f"{p} outputs")
+    return out
+
+
+def loop_matrices(plant: Plant, A_K, B_K, C_K):
+    """``(A_cl, B_cl, C_cl)`` of the loop of ``plant`` with the controller
+    ``(A_K, B_K, C_K)`` (the module's conventions; no validation)."""
+    A_p, B_p, C_p = plant
+    n_K = A_K.shape[0]
+    A = np.block([[A_p, B_p @ C_K], [B_K @ C_p, A_K]])
+    B = np.vstack([B_p, np.zeros((n_K, B_p.shape[1]))])
+    C = np.hstack([C_p, np.zeros((C_p.shape[0], n_K))])
+    return A, B, C
+
+
+def feedback_loop(plant, controller, name=None) -> control.StateSpace:
+    """The loop of Fig. 2: plant and linear controller, impulse in ``w``, output ``y``.
+
+    Parameters
+    ----------
+    plant : control.StateSpace or (A, B, C)
+    controller : control.StateSpace, Target or (A_K, B_K, C_K)
+        Strictly proper; its input is the plant output, its output the plant input.
+
+    Returns
+    -------
+    control.StateSpace
+        States ``[x_p; x_K]``, input ``w``, output ``y``; equal to
+        ``control.feedback(plant, controller, sign=+1)``.
+    """
+    P = as_plant(plant)
+    A_K, B_K, C_K = as_controller(controller)
+    if B_K.shape[1] != P.C.shape[0] or C_K.shape[0] != P.B.shape[1]:
+        raise InvalidInputError(f"controller with {B_K.shape[1]} inputs and {C_K.shape[0]} outputs "
+                         f"does not fit a plant with {P.B.shape[1]} inputs and "
+                         f"{P.C.shape[0]} outputs")
+    A, B, C = loop_matrices(P, A_K, B_K, C_K)
+    return control.ss(A, B, C, np.zeros((C.shape[0], B.shape[1])), name=name)
+
+
+def as_controller(controller):
+    """``(A, B, C)`` of a strictly proper controller, stable or not (a StateSpace, a
+    tuple, or anything with ``A``, ``B``, ``C`` attributes, such as a prepared target)."""
+    if isinstance(controller, Target):
+        return controller
+    if not isinstance(controller, (control.StateSpace, tuple, list)) and all(
+            hasattr(controller, k) for k in "ABC"):
+        controller = (controller.A, controller.B, controller.C)
+    return as_plant(controller, "controller")
+
+
+def neural_loop(plant, neural: NeuralController, d=None, *, D=None, name=None):
+    """The linearized neural loop: the plant with ``(-I + D W, B, C)``.
+
+    Give either the bias ``d`` (the equilibrium is solved for, and ``D`` follows from
+    it) or the gains ``D`` directly.
+    """
+    if (d is None) == (D is None):
+        raise InvalidInputError("give exactly one of the bias d and the gains D")
+    if D is None:
+        D = neural.gains(d)
+    A_L = neural.linearized_matrix(D)
+    return feedback_loop(plant, Target(A_L, neural.B, neural.C), name=name)
+
+
+def loops(result, plants, *, desired=True):
+    """The desired and the linearized neural loops of a :class:`~mtcontrol.fit.FitResult`.
+
+    Returns
+    -------
+    list of (control.StateSpace, control.StateSpace) if ``desired`` else list of
+    control.StateSpace
+        Per task ``(desired loop, linearized neural loop)``.
+    """
+    plants = as_plants(plants, result.M)
+    c = result.controller
+    out = []
+    for i, (P, t) in enumerate(zip(plants, result.targets)):
+        lin = neural_loop(P, c, D=result.D[i], name=f"neural_loop[{i}]")
+        out.append((feedback_loop(P, t, name=f"desired_loop[{i}]"), lin) if desired else lin)
+    return out
+
+
+def loop_errors(result, plants) -> dict:
+    """Per-loop closed-loop diagnostics of a :class:`~mtcontrol.fit.FitResult`.
+
+    For every task: the squared H2 distance between the desired loop (plant with
+    target) and the linearized neural loop, its ratio to the desired loop's squared
+    norm, and the largest pole real part of the neural loop.  Unlike
+    :class:`ClosedLoopObjective`, each loop is judged on its own: an unstable loop gets
+    an infinite error without hiding the others.
+
+    Returns
+    -------
+    dict
+        ``errors``, ``relative_errors``, ``abscissa`` (lists, one per task), ``stable``
+        (all loops stable).
+    """
+    errors, relative, abscissa = [], [], []
+    for desired, neural in loops(result, plants):
+        alpha = spectral_abscissa(neural)
+        abscissa.append(alpha)
+        A_d, B_d, C_d = (np.asarray(M, dtype=float) for M in (desired.A, desired.B, desired.C))
+        norm = h2_squared(A_d, B_d, C_d)
+        if alpha >= 0:
+            errors.append(np.inf)
+            relative.append(np.inf)
+            continue
+        A_n, B_n, C_n = (np.asarray(M, dtype=float) for M in (neural.A, neural.B, neural.C))
+        e = h2_squared(scipy.linalg.block_diag(A_d, A_n), np.vstack([B_d, B_n]),
+                        np.hstack([C_d, -C_n]))
+        errors.append(max(e, 0.0))
+        relative.append(max(e, 0.0) / norm)
+    return {"errors": errors, "relative_errors": relative, "abscissa": abscissa,
+            "stable": bool(np.all(np.array(abscissa) < 0))}

@@ -1,0 +1,534 @@
+"""Batched optimizers for any ``evaluate(X) -> (costs, grads)``.
+
+Every optimizer here runs a batch of ``K`` starts in lock step: each iteration sends
+all trial points of all runs to one call of ``evaluate``, which takes a ``(K, P)``
+array and returns the costs ``(K,)`` and gradients ``(K, P)``.  A trial point with a
+non-finite cost is rejected, so a problem marks its infeasible points with ``inf`` and
+every accepted iterate stays feasible.  Nothing here knows what is being optimized (as
+``scipy.optimize`` keeps its optimizers apart from the problems).
+
+* :func:`batch_bfgs`: BFGS with Armijo backtracking;
+* :func:`batch_trust_region`: trust-region SR1 with periodic finite-difference
+  Hessians (:func:`fd_hessian`), its subproblems solved by More-Sorensen iterations on
+  Cholesky factorizations or on an eigendecomposition, and successive halving
+  (:func:`halving_schedule`);
+* :func:`batch_gradient_descent`: plain gradient descent with backtracking;
+* :class:`SinhCoordinates`: any such problem in the coordinates ``arcsinh(theta)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs, dtrtrs as trtrs
+
+__all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
+           "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
+           "CHOLESKY_MIN_PARAMS", "SinhCoordinates"]
+
+
+@dataclass
+class BatchResult:
+    """Final state of :func:`batch_bfgs` or :func:`batch_gradient_descent` per run."""
+
+    x: np.ndarray
+    cost: np.ndarray
+    nit: np.ndarray
+    converged: np.ndarray
+    history: list
+
+
+def _backtrack(evaluate, x, f, g, p, t0, active, c1=1e-4, shrink=0.5, max_halvings=40):
+    """Armijo backtracking for every active run at once; infeasible trials count as failures.
+
+    Returns the step taken (0 where none was accepted) and the new points, costs, grads.
+    """
+    K = x.shape[0]
+    t = t0.copy()
+    slope = np.einsum("kp,kp->k", g, p)
+    pending = active.copy()
+    x_new, f_new, g_new = x.copy(), f.copy(), g.copy()
+    step = np.zeros(K)
+    for _ in range(max_halvings):
+        idx = np.flatnonzero(pending)
+        if idx.size == 0:
+            break
+        trial = x[idx] + t[idx, None] * p[idx]
+        ft, gt = evaluate(trial)
+        ok = np.isfinite(ft) & (ft <= f[idx] + c1 * t[idx] * slope[idx])
+        acc = idx[ok]
+        x_new[acc], f_new[acc], g_new[acc], step[acc] = trial[ok], ft[ok], gt[ok], t[acc]
+        pending[acc] = False
+        t[idx[~ok]] *= shrink
+    return step, x_new, f_new, g_new
+
+
+def _stop_stalled(window, f, active, converged, ftol, patience):
+    """Record ``f`` in ``window``; stop (in place) the active runs whose cost fell by less
+    than a relative ``ftol`` per iteration over the last ``patience`` iterations."""
+    window.append(f.copy())
+    if len(window) > patience:
+        old = window.pop(0)
+        slow = active & ((old - f) <= ftol * patience * np.abs(f))
+        converged |= slow
+        active &= ~slow
+
+
+def _evaluate_starts(objective, x):
+    """Cost and gradient at the starts, which must all be feasible."""
+    f, g = objective.evaluate(x)
+    if not np.all(np.isfinite(f)):
+        bad = int(np.flatnonzero(~np.isfinite(f))[0])
+        raise ValueError(f"start {bad} is infeasible (its cost is not finite)")
+    return f, g
+
+
+def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=30,
+               callback=None):
+    """BFGS with Armijo backtracking, run for a batch of starts in lock step.
+
+    Each run keeps its own dense inverse-Hessian estimate; all trial points of an
+    iteration are evaluated in one call of ``objective.evaluate``.  A run stops when its
+    gradient norm falls below ``gtol * (1 + |f|)`` or its cost has decreased by less
+    than a relative ``ftol`` per iteration over ``patience`` iterations.
+
+    Parameters
+    ----------
+    objective : object with ``evaluate(X) -> (costs, grads)``
+    x0 : (K, P) ndarray
+        Feasible starts (finite cost).
+    callback : callable, optional
+        Called as ``callback(iteration, costs)`` after each iteration.
+    """
+    x = np.array(x0, dtype=float)
+    K, P = x.shape
+    f, g = _evaluate_starts(objective, x)
+    H = np.broadcast_to(np.eye(P), (K, P, P)).copy()
+    scaled = np.zeros(K, dtype=bool)
+    active = np.ones(K, dtype=bool)
+    converged = np.zeros(K, dtype=bool)
+    nit = np.zeros(K, dtype=int)
+    best_window = [f.copy()]
+    history = [float(np.min(f))]
+    for it in range(1, maxiter + 1):
+        gnorm = np.linalg.norm(g, axis=1)
+        done = active & (gnorm <= gtol * (1 + np.abs(f)))
+        converged |= done
+        active &= ~done
+        if not active.any():
+            break
+        p = -np.einsum("kpq,kq->kp", H, g)
+        uphill = np.einsum("kp,kp->k", p, g) >= 0
+        H[uphill] = np.eye(P)
+        p[uphill] = -g[uphill]
+        # First step of a run: unit length in parameter space, as BFGS has no scale yet.
+        t0 = np.where(scaled, 1.0, 1.0 / np.maximum(np.linalg.norm(p, axis=1), 1e-300))
+        t0 = np.minimum(t0, 1.0)
+        step, x_new, f_new, g_new = _backtrack(objective.evaluate, x, f, g, p, t0, active)
+        moved = active & (step > 0)
+        failed = active & ~moved
+        # A failed line search with a curvature estimate: retry from steepest descent next time.
+        retry = failed & scaled
+        H[retry] = np.eye(P)
+        scaled[retry] = False
+        stalled = failed & ~retry
+        converged |= stalled & (gnorm <= 1e-6 * (1 + np.abs(f)))
+        active &= ~stalled
+        s = x_new - x
+        y = g_new - g
+        sy = np.einsum("kp,kp->k", s, y)
+        upd = moved & (sy > 1e-12 * np.linalg.norm(s, axis=1) * np.linalg.norm(y, axis=1))
+        first = upd & ~scaled
+        if first.any():  # Nocedal & Wright (6.20): scale H0 before the first update.
+            yy = np.einsum("kp,kp->k", y[first], y[first])
+            H[first] = (sy[first] / yy)[:, None, None] * np.eye(P)
+            scaled[first] = True
+        if upd.any():  # the BFGS inverse update, all runs at once
+            Hk, sk, yk = H[upd], s[upd], y[upd]
+            rho = 1.0 / sy[upd]
+            Hy = np.einsum("kpq,kq->kp", Hk, yk)
+            yHy = np.einsum("kp,kp->k", yk, Hy)
+            H[upd] = (Hk + ((rho * rho * yHy + rho)[:, None, None] * sk[:, :, None] * sk[:, None, :])
+                      - rho[:, None, None] * (Hy[:, :, None] * sk[:, None, :]
+                                              + sk[:, :, None] * Hy[:, None, :]))
+        x, f, g = x_new, f_new, g_new
+        nit[moved] += 1
+        _stop_stalled(best_window, f, active, converged, ftol, patience)
+        history.append(float(np.min(f)))
+        if callback is not None:
+            callback(it, f)
+    return BatchResult(x, f, nit, converged, history)
+
+
+def fd_hessian(objective, x, g, *, rel=1e-6):
+    """Hessians at the points ``x`` (R, P) by forward differences of analytic gradients.
+
+    All ``R * P`` perturbed points go to ``objective.evaluate`` in one batch.  The step
+    in coordinate ``j`` is ``rel * (1 + |x_j|)``; a coordinate whose forward point is
+    infeasible (the point sits at the edge of the Hurwitz set) is differenced backwards.
+    The result is symmetrized.
+
+    Returns
+    -------
+    H : (R, P, P) ndarray
+    ok : (R,) bool ndarray
+        False where some column could be differenced neither way (its ``H`` is not valid).
+    """
+    x = np.asarray(x, dtype=float)
+    R, P = x.shape
+    h = rel * (1.0 + np.abs(x))
+    eye = np.eye(P)
+    cols = np.empty((R, P, P))
+    bad = np.ones((R, P), dtype=bool)
+    for sign in (1.0, -1.0):
+        r, j = np.nonzero(bad)
+        if r.size == 0:
+            break
+        hj = sign * h[r, j]
+        f_t, g_t = objective.evaluate(x[r] + hj[:, None] * eye[j])
+        fine = np.isfinite(f_t)
+        cols[r[fine], j[fine]] = (g_t[fine] - g[r[fine]]) / hj[fine, None]
+        bad[r[fine], j[fine]] = False
+    ok = ~bad.any(axis=1)
+    H = 0.5 * (cols + np.swapaxes(cols, 1, 2))
+    return H, ok
+
+
+def _trust_region_steps(ev, Q, gt, delta):
+    """Solve ``min g.p + p.H p / 2`` subject to ``|p| <= delta``, for each run.
+
+    Takes the eigendecomposition ``H = Q diag(ev) Q^T`` (``np.linalg.eigh``) and
+    ``gt = Q^T g``, so that several radii can be tried on one decomposition.  Exact
+    solution: the Newton
+    step if ``H`` is positive definite and the step fits, else ``p(s) = -(H + s I)^-1 g``
+    on the boundary, with ``s > max(0, -ev_min)`` found by the safeguarded Newton
+    iteration of More and Sorensen on ``1/delta - 1/|p(s)|``; in the "hard case" (``g``
+    nearly orthogonal to the lowest eigenvector) the lowest eigenvector is added to
+    reach the boundary.
+
+    Returns
+    -------
+    p : (R, P) ndarray
+    predicted : (R,) ndarray
+        The model decrease ``-(g.p + p.H p / 2) >= 0``.
+    """
+    scale = np.abs(ev).max(axis=1) + 1e-300
+    lo = np.maximum(0.0, -ev[:, 0]) + 1e-12 * scale
+    gq2 = gt * gt
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        newton = ev[:, 0] > 1e-12 * scale
+        newton &= np.sqrt(np.sum(gq2 / np.where(newton[:, None], ev, 1.0) ** 2, axis=1)) <= delta
+        sig = np.where(newton, 0.0, lo)
+        a, b = lo.copy(), np.sqrt(np.sum(gq2, axis=1)) / delta + scale
+        for _ in range(30):
+            inv = 1.0 / (ev + sig[:, None])
+            t = gq2 * inv * inv
+            norm2 = np.sum(t, axis=1)
+            norm = np.sqrt(norm2)
+            done = newton | (np.abs(norm - delta) <= 1e-3 * delta)
+            if done.all():
+                break
+            big = norm > delta
+            a = np.where(big, sig, a)
+            b = np.where(big, b, sig)
+            trial = sig + (norm - delta) * norm2 / (delta * np.sum(t * inv, axis=1))
+            trial = np.where(np.isfinite(trial) & (trial > a) & (trial < b), trial, 0.5 * (a + b))
+            sig = np.where(done, sig, trial)
+        pt = -gt / (ev + sig[:, None])
+    pt = np.where(np.isfinite(pt), pt, 0.0)
+    # Hard case: even at the smallest admissible shift the step is inside the region.
+    short = (~newton) & (ev[:, 0] < 0)
+    norm = np.linalg.norm(pt, axis=1)
+    hard = short & (norm < 0.999 * delta)
+    if hard.any():
+        pt[hard, 0] += np.sqrt(np.maximum(delta[hard] ** 2 - norm[hard] ** 2, 0.0))
+    p = np.einsum("rpq,rq->rp", Q, pt)
+    predicted = -(np.einsum("rq,rq->r", gt, pt) + 0.5 * np.einsum("rq,rq,rq->r", ev, pt, pt))
+    return p, predicted
+
+
+#: From this many parameters on, :func:`batch_trust_region` solves its subproblems by
+#: Cholesky factorizations, one run at a time; below, by one batched eigendecomposition
+#: (cheaper for small matrices, where the per-call overhead dominates).
+CHOLESKY_MIN_PARAMS = 30
+
+
+def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
+    """One run's trust-region step by Cholesky factorizations (More and Sorensen, 1983).
+
+    Solves ``min g.p + p.H p / 2`` subject to ``|p| <= delta`` like
+    :func:`_trust_region_steps`, but with a few factorizations of ``H + sigma I``
+    instead of an eigendecomposition (several times cheaper for the 30-100 parameters
+    of a fit): the Newton step where ``H`` is positive definite and the step fits, else
+    a ``sigma`` with ``| |p(sigma)| - delta | <= rtol delta`` by safeguarded Newton
+    iterations on ``1/delta - 1/|p(sigma)|``, bracketed by the bounds of More and
+    Sorensen and started from ``sigma0`` (the previous iteration's shift).
+
+    Returns ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle
+    (the hard case, where ``g`` is nearly orthogonal to the lowest eigenvector), for
+    which the caller falls back to the eigendecomposition.
+    """
+    gnorm = math.sqrt(g @ g)
+    hnorm = np.abs(H).sum(axis=0).max()
+    base = H.diagonal().copy()
+    lo = max(0.0, -base.min(), gnorm / delta - hnorm)
+    hi = gnorm / delta + hnorm
+    sigma = min(max(sigma0, lo), hi)
+    Hs = H.copy()
+    diag = np.einsum("ii->i", Hs)  # a writable view of the diagonal
+
+    def bisect(lo, hi):  # More and Sorensen's safeguard when Newton leaves the bracket
+        return max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
+
+    for _ in range(maxit):
+        diag[:] = base + sigma
+        L, info = potrf(Hs, lower=1, clean=1)
+        if info != 0:  # not positive definite: the shift is below -lambda_min
+            lo = sigma
+            sigma = bisect(lo, hi)
+            continue
+        p = potrs(L, -g, lower=1)[0]
+        pnorm = math.sqrt(p @ p)
+        if (sigma == 0.0 and pnorm <= delta) or abs(pnorm - delta) <= rtol * delta:
+            return p, -(g @ p + 0.5 * p @ (H @ p)), sigma
+        if pnorm < delta:
+            hi = sigma
+        else:
+            lo = sigma
+        q = trtrs(L, p, lower=1)[0]
+        trial = sigma + (pnorm * pnorm / (q @ q)) * (pnorm - delta) / delta
+        if not lo < trial < hi:
+            trial = bisect(lo, hi)
+        if hi - lo <= 1e-14 * max(hi, 1.0):
+            break
+        sigma = trial
+    return None
+
+
+def _subproblem_steps(Hs, gs, delta, shift, idx):
+    """Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``), radii ``delta``.
+
+    By :func:`_trust_region_step_cholesky` from ``CHOLESKY_MIN_PARAMS`` parameters on
+    (warm-started from, and updating, the shifts ``shift[idx]``); by one batched
+    eigendecomposition (:func:`_trust_region_steps`) below that and for the runs where
+    the Cholesky iteration does not settle.
+    """
+    R, P = gs.shape
+    pt, predicted = np.empty((R, P)), np.empty(R)
+    hard = []
+    for r in range(R):
+        out = (_trust_region_step_cholesky(Hs[r], gs[r], delta[r], shift[idx[r]])
+               if P >= CHOLESKY_MIN_PARAMS else None)
+        if out is None:
+            hard.append(r)
+        else:
+            pt[r], predicted[r], shift[idx[r]] = out
+    if hard:
+        ev, Q = np.linalg.eigh(Hs[hard])
+        gq = np.einsum("rpq,rp->rq", Q, gs[hard])
+        pt[hard], predicted[hard] = _trust_region_steps(ev, Q, gq, delta[hard])
+    return pt, predicted
+
+
+def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
+                       gtol=1e-10, ftol=1e-12, patience=100, prune=(), scaled=True,
+                       callback=None):
+    """Trust-region quasi-Newton (SR1) method for a batch of starts in lock step.
+
+    The model Hessian of each run starts as a finite-difference Hessian
+    (:func:`fd_hessian`), is refreshed that way every ``hessian_every`` iterations (0:
+    never) and is updated by the symmetric rank-one formula in between, from every trial
+    point whose gradient is finite, accepted or not -- SR1 can represent the negative
+    curvature that this problem has almost everywhere, which BFGS cannot.  (Measured:
+    updating from accepted trials only, or reusing a decomposition for a second
+    iteration, costs an order of magnitude in final cost at equal iterations.)  Each
+    iteration solves the trust-region subproblem to within 1 % of the radius
+    (:func:`_subproblem_steps`: Cholesky-based More-Sorensen iterations, or an
+    eigendecomposition for small problems and the hard case).  With ``scaled`` the
+    region is measured in the relative variable ``p / (1 + |x|)``, which lets a run
+    travel far out in geometrically growing strides; :func:`mtcontrol.fit` instead runs
+    it on :class:`SinhCoordinates` with ``scaled=False``, which does the same and also makes
+    the quadratic model follow costs that vary with log-parameters.  A trial point
+    with a non-finite cost (for a fit: some ``-I + D_i W`` not Hurwitz) is rejected, so
+    every accepted iterate stays feasible.
+
+    A run stops when its gradient norm falls below ``gtol * (1 + |f|)``, when its trust
+    region has shrunk below ``1e-12`` (scaled), or when its cost has decreased by less
+    than a relative ``ftol`` per iteration over ``patience`` iterations.
+
+    Parameters
+    ----------
+    objective : object with ``evaluate(X) -> (costs, grads)``
+    x0 : (K, P) ndarray
+        Feasible starts.
+    maxiter : int
+    hessian_every : int
+        Iterations between finite-difference Hessians (each costs ``P`` gradients per run,
+        evaluated as one batch).
+    delta0 : float
+        Initial trust radius (scaled).
+    prune : sequence of (int, int)
+        Successive halving: ``(i, k)`` stops, after iteration ``i``, every run but the
+        ``k`` lowest-cost ones still running (pruned runs are not ``converged``).
+    scaled : bool
+        Measure the region in ``p / (1 + |x|)`` (default) or in plain ``p``.
+    callback : callable, optional
+        ``callback(iteration, costs)`` after each iteration.
+
+    Returns
+    -------
+    BatchResult
+    """
+    x = np.array(x0, dtype=float)
+    K, P = x.shape
+    prune = dict(prune)
+    f, g = _evaluate_starts(objective, x)
+    H, ok = fd_hessian(objective, x, g)
+    H[~ok] = np.eye(P)
+    delta = np.full(K, float(delta0))
+    active = np.ones(K, dtype=bool)
+    converged = np.zeros(K, dtype=bool)
+    nit = np.zeros(K, dtype=int)
+    since_hessian = np.zeros(K, dtype=int)
+    shift = np.zeros(K)
+    window = [f.copy()]
+    history = [float(np.min(f))]
+    for it in range(1, maxiter + 1):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        xa, ga, Ha = x[idx], g[idx], H[idx]
+        sc = 1.0 + np.abs(xa) if scaled else np.ones_like(xa)
+        Hs, gs = Ha * sc[:, :, None] * sc[:, None, :], ga * sc
+        pt, predicted = _subproblem_steps(Hs, gs, delta[idx], shift, idx)
+        step = pt * sc
+        ft, gt = objective.evaluate(xa + step)
+        finite = np.isfinite(ft)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(finite & (predicted > 0), (f[idx] - ft) / predicted, -1.0)
+        norm = np.linalg.norm(pt, axis=1)
+        delta[idx] = np.where(rho < 0.25, 0.25 * norm,
+                              np.where((rho > 0.75) & (norm > 0.8 * delta[idx]),
+                                       2.0 * delta[idx], delta[idx]))
+        # SR1: H += r r^T / (r.s), r = y - H s, skipped where |r.s| is tiny.
+        y = np.where(finite[:, None], gt, ga) - ga
+        r = y - np.einsum("kpq,kq->kp", Ha, step)
+        den = np.einsum("kp,kp->k", r, step)
+        upd = finite & (np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1)
+                        * np.linalg.norm(step, axis=1))
+        Ha[upd] += r[upd, :, None] * r[upd, None, :] / den[upd, None, None]
+        H[idx] = Ha
+        accept = rho > 1e-4
+        acc = idx[accept]
+        x[acc] = xa[accept] + step[accept]
+        f[acc] = ft[accept]
+        g[acc] = gt[accept]
+        nit[acc] += 1
+        since_hessian[idx] += 1
+        if hessian_every:
+            due = idx[since_hessian[idx] >= hessian_every]
+            if due.size:
+                Hd, ok = fd_hessian(objective, x[due], g[due])
+                H[due[ok]] = Hd[ok]
+                since_hessian[due] = 0
+        gnorm = np.linalg.norm(g, axis=1)
+        done = active & ((gnorm <= gtol * (1 + np.abs(f))) | (delta < 1e-12))
+        converged |= done
+        active &= ~done
+        _stop_stalled(window, f, active, converged, ftol, patience)
+        if it in prune:
+            running = np.flatnonzero(active)
+            keep = running[np.argsort(f[running], kind="stable")[:prune[it]]]
+            active[:] = False
+            active[keep] = True
+        history.append(float(np.min(f)))
+        if callback is not None:
+            callback(it, f)
+    return BatchResult(x, f, nit, converged, history)
+
+
+def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-13,
+                           patience=50, callback=None):
+    """The paper's procedure: gradient descent with backtracking, for a batch of starts.
+
+    (:func:`mtcontrol.fit` runs it on the paper's coordinates, in which the gains
+    ``D_i`` are optimized directly.)  The step grows by 1.2 after each accepted step and halves on
+    rejection (a step that leaves the Hurwitz set or fails Armijo's test is rejected).
+    """
+    x = np.array(x0, dtype=float)
+    K = x.shape[0]
+    f, g = objective.evaluate(x)
+    t = np.full(K, step0)
+    active = np.ones(K, dtype=bool)
+    converged = np.zeros(K, dtype=bool)
+    nit = np.zeros(K, dtype=int)
+    window = [f.copy()]
+    history = [float(np.min(f))]
+    for it in range(1, maxiter + 1):
+        if not active.any():
+            break
+        step, x_new, f_new, g_new = _backtrack(objective.evaluate, x, f, g, -g, t, active)
+        moved = active & (step > 0)
+        active &= moved
+        t = np.where(moved, 1.2 * np.maximum(step, 1e-300), t)
+        x, f, g = x_new, f_new, g_new
+        nit[moved] += 1
+        _stop_stalled(window, f, active, converged, ftol, patience)
+        history.append(float(np.min(f)))
+        if callback is not None:
+            callback(it, f)
+    return BatchResult(x, f, nit, converged, history)
+
+
+#: Fractions of ``maxiter`` after which :func:`halving_schedule` cuts: by default and,
+#: in :func:`mtcontrol.fit`, with more than 16 starts and ``N > 2``.
+HALVING_CUTS = (0.2, 0.35, 0.5, 0.7)
+EARLY_HALVING_CUTS = (0.1, 0.25, 0.4, 0.6)
+
+
+def halving_schedule(restarts: int, maxiter: int, cuts=HALVING_CUTS) -> list[tuple[int, int]]:
+    """Successive halving: after each fraction ``cuts`` of ``maxiter`` (20, 35, 50 and
+    70 % by default) the running starts are cut to the best half, never below 2
+    (``(iteration, keep)`` pairs for :func:`batch_trust_region`)."""
+    schedule, keep = [], restarts
+    for frac in cuts:
+        if keep <= 2:
+            break
+        keep = max(2, keep // 2)
+        schedule.append((max(1, int(frac * maxiter)), keep))
+    return schedule
+
+
+class SinhCoordinates:
+    """The objective in the coordinates ``u = arcsinh(theta)``, entry by entry.
+
+    Near 0 the map is the identity; far out ``u ~ sign(theta) log(2 |theta|)``, so a
+    quadratic model in ``u`` follows costs that change with the logarithm of a
+    parameter.  That is the shape of this problem's deep valleys: along them a neuron's
+    self-inhibition and its input weight grow by orders of magnitude while the cost
+    keeps falling (a fast neuron approaching a static map), and a trust-region method
+    in ``u`` travels them in far fewer iterations than one in ``theta``, even with
+    relative steps (measured in ``benchmarks/RESULTS.md``).  The gradient is
+    ``dJ/du = dJ/dtheta * cosh(u)``.
+    """
+
+    def __init__(self, objective):
+        self.objective = objective
+        self.n_params = objective.n_params
+
+    @staticmethod
+    def to_theta(u):
+        with np.errstate(over="ignore"):  # beyond |u| ~ 710 theta is inf: infeasible
+            return np.sinh(u)
+
+    @staticmethod
+    def from_theta(theta):
+        return np.arcsinh(theta)
+
+    def evaluate(self, u):
+        u = np.asarray(u, dtype=float)
+        costs, grads = self.objective.evaluate(self.to_theta(u))
+        with np.errstate(over="ignore", invalid="ignore"):
+            return costs, grads * np.cosh(u)

@@ -1,0 +1,338 @@
+"""Result objects of the fits and their persistence as JSON.
+
+:class:`FitResult` (from :func:`mtcontrol.fit` and :func:`mtcontrol.fit_closed_loop`)
+and :class:`AdaptResult` (from :func:`mtcontrol.adapt`) share one shape: ``success``,
+``status`` and ``message`` mean what they mean in :class:`scipy.optimize.OptimizeResult`
+(whether the optimizer met its convergence test, a code, and a sentence), and
+``to_dict``/``from_dict``/``save``/``load`` write and read strict JSON
+(non-finite numbers as the strings ``"inf"``, ``"-inf"``, ``"nan"``).  Files are
+written atomically.
+
+Theorem 1 of the paper turns the stored pre-activations ``z_i = W x_eq,i + d_i`` into
+everything else: ``D_i = sigmoid(z_i)``, ``x_eq,i = softplus(z_i)`` and
+``d_i = z_i - W x_eq,i`` (:class:`TaskViews`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._serialize import as_float, atomic_write_text, dumps, jsonable, read_json
+from .activation import sigmoid, softplus
+from .controller import NeuralController
+from .exceptions import InvalidInputError
+from .targets import Target, as_target, as_targets, to_statespace
+
+__all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_MESSAGES"]
+
+#: Version of the JSON formats written by :meth:`FitResult.save` and
+#: :meth:`AdaptResult.save`.
+FORMAT_VERSION = 1
+
+#: ``status`` codes of the results.
+STATUS_MESSAGES = {
+    0: "converged: gradient or relative cost decrease below tolerance",
+    1: "not converged: maxiter reached or the line search could not decrease the cost",
+    2: "no start could be brought to a controller that stabilizes every loop",
+    3: "no start is feasible (no pre-activation tried makes -I + D W Hurwitz)",
+}
+
+
+class TaskViews:
+    """Gains, equilibria and biases derived from ``pre_activation`` by Theorem 1.
+
+    For a class with attributes ``controller`` and ``pre_activation`` (``z``):
+    ``D = sigmoid(z)``, ``x_eq = softplus(z)``, ``bias = z - W x_eq``.
+    """
+
+    @property
+    def D(self) -> np.ndarray:
+        """The gains ``D = sigmoid(z)``."""
+        return sigmoid(self.pre_activation)
+
+    @property
+    def x_eq(self) -> np.ndarray:
+        """The equilibria ``x_eq = softplus(z)``."""
+        return softplus(self.pre_activation)
+
+    @property
+    def bias(self) -> np.ndarray:
+        """The biases ``d = z - W x_eq``."""
+        return self.controller.bias_for_pre_activation(self.pre_activation)[0]
+
+    @property
+    def N(self) -> int:
+        """The controller order."""
+        return self.controller.N
+
+
+class _Persistent:
+    """``save``/``load`` over ``to_dict``/``from_dict`` and a format name."""
+
+    FORMAT = ""
+
+    def to_dict(self) -> dict:  # pragma: no cover - every subclass defines it
+        raise NotImplementedError
+
+    def save(self, path) -> Path:
+        """Write :meth:`to_dict` as strict JSON, atomically (parents created)."""
+        return atomic_write_text(path, dumps(self.to_dict()))
+
+    @classmethod
+    def _check_header(cls, data) -> None:
+        if not isinstance(data, dict) or data.get("format") != cls.FORMAT:
+            found = data.get("format") if isinstance(data, dict) else type(data).__name__
+            raise InvalidInputError(f"not an {cls.FORMAT} (format is {found!r})")
+        if data.get("version") != FORMAT_VERSION:
+            raise InvalidInputError(f"unsupported {cls.FORMAT} version {data.get('version')!r} "
+                                    f"(this mtcontrol reads version {FORMAT_VERSION})")
+
+    @classmethod
+    def load(cls, path):
+        """Read a result written by :meth:`save`; errors name the file and the field."""
+        data = read_json(path, cls.FORMAT.split(".")[-1])
+        try:
+            return cls.from_dict(data)
+        except (KeyError, TypeError, ValueError) as exc:
+            what = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise InvalidInputError(f"{path}: {what}") from None
+
+
+def _z_max_from_json(value) -> float:
+    # Version-1 files of mtcontrol 0.1.0 wrote null for "no bound".
+    return math.inf if value is None else as_float(value, "z_max")
+
+
+def _status(data) -> int:
+    if "status" in data:
+        return int(data["status"])
+    return 0 if data["success"] else 1
+
+
+@dataclass
+class FitResult(TaskViews, _Persistent):
+    """The outcome of :func:`mtcontrol.fit` (and of :func:`mtcontrol.fit_closed_loop`).
+
+    Attributes
+    ----------
+    cost : float
+        Weighted multi-task cost ``sum_i w_i ||Sigma_i^D - Sigma_i^L||^2``.
+    task_costs : (M,) ndarray
+        Unweighted per-task H2 errors.
+    controller : NeuralController
+        The fitted ``W``, ``B``, ``C``.
+    pre_activation : (M, N) ndarray
+        ``z_i = W x_eq,i + d_i``; ``D = sigmoid(z)``.
+    targets : list of Target
+    weights : (M,) ndarray
+    z_max : float
+        The bound on ``|z|`` the fit used (``inf`` for none).
+    method : str
+    seed : int or None
+    success : bool
+        Whether the optimizer met its convergence test (rather than ``maxiter``).
+    status : int
+        0 converged, 1 not converged, 2 no stabilizing start (closed-loop fit); see
+        :data:`STATUS_MESSAGES`.
+    message : str
+    nit : int
+        Iterations of the kept run.
+    seconds : float
+        Wall time of the fit.
+    history : list of float
+        Best cost after each iteration.
+    info : dict
+        Method-specific diagnostics (budget, costs of every start, closed-loop figures).
+    """
+
+    FORMAT = "mtcontrol.FitResult"
+
+    cost: float
+    task_costs: np.ndarray
+    controller: NeuralController
+    pre_activation: np.ndarray
+    targets: list
+    weights: np.ndarray
+    z_max: float
+    method: str
+    seed: int | None
+    success: bool
+    message: str
+    nit: int
+    seconds: float
+    history: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+    status: int = 0
+
+    @property
+    def M(self) -> int:
+        """The number of tasks."""
+        return len(self.targets)
+
+    def linearized(self) -> list:
+        """The linearizations ``(-I + D_i W, B, C)`` as ``control.StateSpace``."""
+        c = self.controller
+        return [to_statespace(Target(c.linearized_matrix(Di), c.B, c.C), f"linearized[{i}]")
+                for i, Di in enumerate(self.D)]
+
+    @classmethod
+    def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,
+                       start_time, info=None) -> "FitResult":
+        """The result at the parameter vector ``theta`` of a
+        :class:`~mtcontrol.multitask_objective.MultiTaskObjective`."""
+        cost, _, task = objective.evaluate_tasks(theta)
+        W, B, C, z = objective.unpack(theta)
+        status = 0 if converged else 1
+        message = STATUS_MESSAGES[status]
+        if not converged:
+            message = f"not converged after {nit} iterations: " + message.split(": ", 1)[1]
+        return cls(
+            cost=float(cost), task_costs=np.asarray(task), controller=NeuralController(W, B, C),
+            pre_activation=np.asarray(z),
+            targets=[Target(t.A, t.B, t.C) for t in objective.targets],
+            weights=objective.weights, z_max=objective.z_max, method=method, seed=seed,
+            success=bool(converged), status=status, message=message, nit=int(nit),
+            seconds=time.perf_counter() - start_time, history=list(history), info=info or {})
+
+    def __repr__(self) -> str:
+        return (f"FitResult(cost={self.cost:.6g}, M={self.M}, N={self.N}, method={self.method!r}, "
+                f"success={self.success}, nit={self.nit}, seconds={self.seconds:.2f})")
+
+    def to_dict(self) -> dict:
+        """The JSON-ready form written by :meth:`save`.
+
+        Keys: ``format`` (``"mtcontrol.FitResult"``), ``version``, ``cost``,
+        ``task_costs``, ``W``, ``B``, ``C``, the pre-activations ``pre_activation``
+        (``M`` x ``N``), the derived ``bias`` and ``x_eq``, ``targets`` as ``{A, B, C}``
+        objects, ``weights``, ``z_max``, ``method``, ``seed``, ``success``, ``status``,
+        ``message``, ``nit``, ``seconds``, ``history`` and ``info``.
+        """
+        c = self.controller
+        return jsonable({
+            "format": self.FORMAT, "version": FORMAT_VERSION,
+            "cost": float(self.cost), "task_costs": np.asarray(self.task_costs, dtype=float),
+            "W": c.W, "B": c.B, "C": c.C,
+            "pre_activation": self.pre_activation, "bias": self.bias, "x_eq": self.x_eq,
+            "targets": [{"A": t.A, "B": t.B, "C": t.C} for t in self.targets],
+            "weights": np.asarray(self.weights, dtype=float), "z_max": float(self.z_max),
+            "method": self.method, "seed": self.seed, "success": bool(self.success),
+            "status": int(self.status), "message": self.message, "nit": int(self.nit),
+            "seconds": float(self.seconds), "history": [float(h) for h in self.history],
+            "info": self.info,
+        })
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "FitResult":
+        """The inverse of :meth:`to_dict`."""
+        cls._check_header(data)
+        return cls(
+            cost=as_float(data["cost"], "cost"),
+            task_costs=np.array([as_float(c, "task_costs") for c in data["task_costs"]]),
+            controller=NeuralController(data["W"], data["B"], data["C"]),
+            pre_activation=np.array(data["pre_activation"], dtype=float),
+            targets=as_targets([(t["A"], t["B"], t["C"]) for t in data["targets"]]),
+            weights=np.array(data["weights"], dtype=float),
+            z_max=_z_max_from_json(data.get("z_max")),
+            method=data["method"], seed=data.get("seed"), success=bool(data["success"]),
+            status=_status(data), message=data["message"], nit=int(data["nit"]),
+            seconds=float(data["seconds"]), history=list(data.get("history", [])),
+            info=dict(data.get("info", {})),
+        )
+
+
+@dataclass
+class AdaptResult(TaskViews, _Persistent):
+    """The outcome of :func:`mtcontrol.adapt`.
+
+    Attributes
+    ----------
+    controller : NeuralController
+        The controller that was adapted -- the very object of the input result: ``W``,
+        ``B`` and ``C`` are not touched.
+    target : Target
+        The new task.
+    pre_activation : (N,) ndarray
+        The fitted ``z``; ``D = sigmoid(z)``, ``x_eq = softplus(z)``, ``bias = z - W x_eq``.
+    h2_error : float
+        ``||Sigma^D - Sigma^L||_H2^2`` at the fitted bias.
+    trivial : float
+        ``||Sigma^D||_H2^2``, the error of a zero controller.  The fixed ``C`` does not
+        allow a zero output, so beating it is not automatic.
+    z_max : float
+    success : bool
+        Whether the kept run met its convergence test.
+    status : int
+        0 converged, 1 not converged, 3 no feasible start (:data:`STATUS_MESSAGES`).
+    message : str
+    nit : int
+    seconds : float
+    info : dict
+    """
+
+    FORMAT = "mtcontrol.AdaptResult"
+
+    controller: NeuralController
+    target: Target
+    pre_activation: np.ndarray
+    h2_error: float
+    trivial: float
+    z_max: float
+    success: bool
+    message: str
+    nit: int
+    seconds: float
+    info: dict = field(default_factory=dict)
+    status: int = 0
+
+    @property
+    def beats_trivial(self) -> bool:
+        """Whether the error is below that of a zero controller (``trivial``)."""
+        return bool(self.h2_error < self.trivial)
+
+    @property
+    def relative_error(self) -> float:
+        """``h2_error / trivial``."""
+        return self.h2_error / self.trivial if self.trivial > 0 else math.inf
+
+    def __repr__(self) -> str:
+        return (f"AdaptResult(h2_error={self.h2_error:.6g}, trivial={self.trivial:.6g}, "
+                f"N={self.N}, success={self.success})")
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (format ``mtcontrol.AdaptResult``): the fitted ``pre_activation``
+        with ``D``, ``bias`` and ``x_eq``, the errors, the ``target`` and the fixed
+        ``W``, ``B``, ``C``, and the optimizer's ``success``, ``status``, ``message``."""
+        t = self.target
+        return jsonable({
+            "format": self.FORMAT, "version": FORMAT_VERSION,
+            "h2_error": float(self.h2_error), "trivial": float(self.trivial),
+            "pre_activation": self.pre_activation, "D": self.D, "bias": self.bias,
+            "x_eq": self.x_eq, "target": {"A": t.A, "B": t.B, "C": t.C},
+            "W": self.controller.W, "B": self.controller.B, "C": self.controller.C,
+            "z_max": float(self.z_max), "success": bool(self.success),
+            "status": int(self.status), "message": self.message, "nit": int(self.nit),
+            "seconds": float(self.seconds), "info": self.info,
+        })
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "AdaptResult":
+        """The inverse of :meth:`to_dict`."""
+        cls._check_header(data)
+        t = data["target"]
+        return cls(
+            controller=NeuralController(data["W"], data["B"], data["C"]),
+            target=as_target((t["A"], t["B"], t["C"]), "target"),
+            pre_activation=np.array([as_float(v, "pre_activation")
+                                     for v in data["pre_activation"]]),
+            h2_error=as_float(data["h2_error"], "h2_error"),
+            trivial=as_float(data["trivial"], "trivial"),
+            z_max=_z_max_from_json(data.get("z_max")), success=bool(data["success"]),
+            status=_status(data), message=data["message"], nit=int(data["nit"]),
+            seconds=float(data["seconds"]), info=dict(data.get("info", {})),
+        )
+

@@ -1,0 +1,361 @@
+"""Simulations of the nonlinear neural controller in closed loop: impulse responses and
+task switching.
+
+Conventions (the paper's Fig. 2): a plant ``(A_p, B_p, C_p)`` and a controller
+``(A_K, B_K, C_K)`` are interconnected as::
+
+    x_p' = A_p x_p + B_p u,   y = C_p x_p,   u = C_K x_K + w,   x_K' = A_K x_K + B_K y,
+
+so the loop is ``A_cl = [[A_p, B_p C_K], [B_K C_p, A_K]]``, ``B_cl = [B_p; 0]``,
+``C_cl = [C_p, 0]``: an impulse enters the plant input through ``w`` and the plant
+output ``y`` is observed.  Used as a controller, the neural controller's command is its
+output relative to its equilibrium output, ``u = C x - C x_eq + w``; its linearization
+``(-I + D_i W, B, C)`` gives the *linearized neural loop* and the network itself the
+*nonlinear neural loop*.
+
+:func:`nonlinear_impulse_response` integrates one loop with the network itself,
+:func:`pre_activation_peak` says how far a unit impulse pushes the pre-activations, and
+:func:`simulate_switching` runs one experiment in which the plant changes at given
+instants and the controller changes only its bias.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
+from .activation import sigmoid, softplus
+from .controller import NeuralController
+from .exceptions import InvalidInputError
+from .loops import as_controller, as_plants, loop_matrices, neural_loop
+from .lti import time_grid
+from .targets import Plant, as_plant
+
+__all__ = ["nonlinear_impulse_response", "pre_activation_peak", "SwitchingRun",
+           "simulate_switching"]
+
+
+def _blowup_event(n_p, limit):
+    """A terminal event for ``solve_ivp``: the plant state leaves ``|x_p| <= limit``."""
+    def event(t, s):
+        return limit - np.max(np.abs(s[:n_p]))
+    event.terminal = True
+    return event
+
+
+def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e-3,
+                               input=0, x_eq=None, rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
+                               method=STIFF_METHOD) -> np.ndarray:
+    """Impulse response of the loop with the *nonlinear* neural controller, per unit size.
+
+    The loop is ``x_p' = A_p x_p + B_p (C x - C x_eq + w)``,
+    ``x' = -x + Phi(W x + d) + B C_p x_p``, started at rest (``x_p = 0``,
+    ``x = x_eq``).  An impulse of size ``size`` in ``w`` is the state jump
+    ``x_p(0+) = size B_p e_input``.  The controller is integrated in the deviation
+    ``dx = x - x_eq`` (the same dynamics, ``dx' = -dx + Phi(z + W dx) - Phi(z) + B y``
+    with ``z = W x_eq + d``), so that tolerances are relative to the response rather
+    than to ``x_eq``.  The result is divided by ``size``: for small impulses it
+    approaches the linearized loop's impulse response, with an error of order ``size``.
+
+    Parameters
+    ----------
+    plant : control.StateSpace or (A, B, C)
+    neural : NeuralController
+    d : (N,) array_like
+        Bias of the task.
+    T : 1-D array
+        Output times (from 0).
+    size : float
+        Impulse size; the nonlinearity shows in the response as it grows.
+    x_eq : (N,) array_like, optional
+        Equilibrium for ``d`` (default: solved for by
+        :meth:`~mtcontrol.controller.NeuralController.equilibrium`; pass the fit's own
+        ``x_eq`` when the equilibrium may not be unique).
+    rtol, atol : float
+        Integrator tolerances; ``atol`` is scaled by ``size``.
+    blowup : float
+        The run stops when ``max |x_p| / size`` exceeds ``blowup`` times its initial
+        value; later samples are ``nan`` (the loop diverged).
+    method : str
+        A stiff method of :func:`scipy.integrate.solve_ivp` (the aircraft loop has a
+        pole near -526); the analytic Jacobian is supplied.
+
+    Returns
+    -------
+    (len(T), p) ndarray
+        ``y(t) / size``, ``nan`` after a divergence.
+
+    Raises
+    ------
+    RuntimeError
+        If the integrator fails for another reason.
+    """
+    P = as_plant(plant)
+    T = time_grid(T)
+    if not (size > 0 and np.isfinite(size)):
+        raise InvalidInputError(f"size must be a positive finite number, got {size!r}")
+    d = np.asarray(d, dtype=float)
+    if x_eq is None:
+        x_eq = neural.equilibrium(d)
+    z = neural.pre_activation(x_eq, d)
+    n_p = P.A.shape[0]
+    s0 = np.concatenate([size * P.B[:, input], np.zeros(neural.N)])
+    scale = max(np.max(np.abs(s0[:n_p])), size)
+    sol = _integrate(P, neural, z, s0, (T[0], T[-1]), T, rtol=rtol, atol=atol,
+                     blowup=blowup * scale, method=method)
+    out = np.full((T.size, P.C.shape[0]), np.nan)
+    out[:sol.t.size] = (P.C @ sol.y[:n_p]).T / size
+    return out
+
+
+def _integrate(P: Plant, neural: NeuralController, z, s0, t_span, t_eval, *, rtol, atol,
+               blowup, method):
+    """Integrate the nonlinear loop in deviation coordinates ``[x_p; x - x_eq]``.
+
+    ``z = W x_eq + d`` is the active task's pre-activation at equilibrium.  The
+    controller part is ``dx' = -dx + Phi(z + W dx) - Phi(z) + B C_p x_p`` (evaluated
+    without cancellation) and the command ``C dx``.  Absolute tolerances are set per
+    component from the linearized loop's peak magnitudes from ``s0``: the states'
+    scales differ by many orders of magnitude.  Stops (``status == 1``) when
+    ``max |x_p|`` exceeds ``blowup``.
+    """
+    A_p, B_p, C_p = P
+    n_p, N = A_p.shape[0], neural.N
+    W, Bn, Cn = neural.W, neural.B, neural.C
+    sig_z, phi_z = sigmoid(z), softplus(z)
+    top = np.hstack([A_p, B_p @ Cn])
+    left = Bn @ C_p
+
+    def rhs(t, s):
+        xp, dx = s[:n_p], s[n_p:]
+        return np.concatenate([A_p @ xp + B_p @ (Cn @ dx),
+                               -dx + _softplus_increment(z, W @ dx, sig_z, phi_z)
+                               + left @ xp])
+
+    def jac(t, s):
+        D = sigmoid(z + W @ s[n_p:])
+        return np.vstack([top, np.hstack([left, -np.eye(N) + D[:, None] * W])])
+
+    A_lin = np.vstack([top, np.hstack([left, -np.eye(N) + sig_z[:, None] * W])])
+    peaks = _state_peaks(A_lin, np.asarray(s0, dtype=float), t_span)
+    sol = scipy.integrate.solve_ivp(rhs, t_span, s0, method=method, t_eval=t_eval, jac=jac,
+                                    rtol=rtol, atol=np.maximum(atol * peaks, 1e-300),
+                                    events=_blowup_event(n_p, blowup))
+    if sol.status == -1:
+        raise RuntimeError(f"nonlinear loop integration failed: {sol.message}")
+    return sol
+
+
+def _softplus_increment(z, s, sig_z, phi_z):
+    """``Phi(z + s) - Phi(z)`` without cancellation for small ``s``:
+    ``log1p(sigmoid(z) expm1(s))``; the plain difference where ``|s| > 1``."""
+    small = np.abs(s) <= 1.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        accurate = np.log1p(sig_z * np.expm1(np.where(small, s, 0.0)))
+    return np.where(small, accurate, softplus(z + s) - phi_z)
+
+
+def _state_peaks(A, x0, t_span):
+    """``max_t |x(t)|`` per component for ``x' = A x``, ``x(0) = x0``, on a grid (a
+    component that stays 0 gets a tiny positive scale)."""
+    E = scipy.linalg.expm(A * (t_span[-1] - t_span[0]) / 400.0)
+    x, peak = x0.copy(), np.abs(x0)
+    for _ in range(400):
+        x = E @ x
+        peak = np.maximum(peak, np.abs(x))
+    return np.where(peak > 0, peak, np.max(peak) * 1e-12 + 1e-300)
+
+
+def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0) -> float:
+    """Peak of ``max_h |(W dx(t))_h|`` in the linearized neural loop per unit impulse.
+
+    It says how far a unit impulse in ``w`` pushes the controller's pre-activations
+    from their equilibrium values; the softplus bends over a unit of pre-activation, so
+    an impulse of size ``delta / pre_activation_peak(...)`` keeps the nonlinear loop
+    within ``delta`` of its linearization's operating point (to first order).
+    """
+    loop = neural_loop(plant, neural, D=D)
+    T = time_grid(T)
+    n_p = as_plant(plant).A.shape[0]
+    A, B = np.asarray(loop.A), np.asarray(loop.B)[:, input]
+    E = scipy.linalg.expm(A * (T[1] - T[0])) if np.allclose(np.diff(T), T[1] - T[0]) else None
+    x, peak = B.copy(), 0.0
+    for k in range(1, T.size):
+        x = E @ x if E is not None else scipy.linalg.expm(A * T[k]) @ B
+        peak = max(peak, float(np.max(np.abs(neural.W @ x[n_p:]))))
+    return peak
+
+
+@dataclass
+class SwitchingRun:
+    """The result of :func:`simulate_switching`.
+
+    Attributes
+    ----------
+    t : (K,) ndarray
+        Times (segment ends appear twice: once as the end of a segment, once as the
+        start of the next).
+    y : (K, p) ndarray
+        Plant output of the loop with the nonlinear neural controller.
+    x : (K, N) ndarray
+        Its controller state.
+    u : (K, m_p) ndarray
+        Its command ``C x - C x_eq,i`` (without the impulses).
+    segment : (K,) ndarray of int
+        Index of the active task at each sample.
+    switch_times : (S,) ndarray
+        Instants at which plant and bias change.
+    tasks : list of int
+        Active task per segment.
+    y_desired : (K_d, p) ndarray or None
+        Plant output of the same experiment with the desired linear controllers (their
+        state, too, is carried over at the switches), at the times ``t_desired``.
+    t_desired : (K_d,) ndarray or None
+    diverged_at : float or None
+        Time at which the neural loop's plant state left ``|x_p| <= blowup`` (the run
+        stops there), or None.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    segment: np.ndarray
+    switch_times: np.ndarray
+    tasks: list
+    y_desired: np.ndarray | None = None
+    t_desired: np.ndarray | None = None
+    diverged_at: float | None = None
+
+
+def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
+                       *, impulse=0.0, input=0, controllers=None, points=400,
+                       rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP, method=STIFF_METHOD) -> SwitchingRun:
+    """One run in which the plant changes at given instants and the controller switches
+    only its bias.
+
+    Segment ``k`` runs task ``tasks[k]`` on ``[switch_times[k-1], switch_times[k])``:
+    plant ``plants[tasks[k]]`` with the nonlinear neural controller of bias
+    ``biases[tasks[k]]`` and command ``C x - C x_eq[tasks[k]]``.  At a switch the
+    controller state ``x`` is carried over unchanged (only ``d`` changes, as in the
+    paper's architecture), and so is the plant state: the plants of the Fig. 2 example
+    all have the state (angle, angular rate), so the physical state is continuous
+    (plants of different sizes are rejected).  The run starts at rest in task
+    ``tasks[0]`` (``x_p = 0``, ``x = x_eq``); an impulse of size ``impulse`` enters the
+    plant input at the start of every segment, so each segment shows a response as well
+    as the switching transient itself.
+
+    Parameters
+    ----------
+    neural : NeuralController
+    biases : (M, N) array_like
+        One bias per task.
+    plants : sequence of control.StateSpace
+        One plant per task.
+    tasks : sequence of int
+        Active task per segment (``len(switch_times) + 1`` entries).
+    switch_times : sequence of float
+        Increasing instants in ``(0, t_end)``.
+    t_end : float
+    impulse : float
+        Size of the impulse at the start of each segment (0: none).
+    controllers : sequence of control.StateSpace, optional
+        The desired linear controllers; if given, the same experiment is run with them
+        (their state carried over at the switches) for comparison.
+    points : int
+        Output samples per segment.
+    blowup : float
+        The neural run stops (``diverged_at`` is set) when ``max |x_p|`` exceeds it: the
+        paper gives no stability guarantee for the nonlinear loop, and a switch can
+        throw it out of its basin of attraction.
+
+    Returns
+    -------
+    SwitchingRun
+    """
+    biases = np.atleast_2d(np.asarray(biases, dtype=float))
+    M = biases.shape[0]
+    if biases.shape[1] != neural.N:
+        raise InvalidInputError(f"biases must have shape (M, {neural.N}), got {biases.shape}")
+    plants = as_plants(plants, M, m=neural.m, p=neural.p)
+    sizes = {P.A.shape[0] for P in plants}
+    if len(sizes) != 1:
+        raise InvalidInputError(f"plants of different state sizes {sorted(sizes)}: the plant state "
+                         "cannot be carried over a switch")
+    switch_times = np.asarray(switch_times, dtype=float).reshape(-1)
+    tasks = [int(k) for k in tasks]
+    if len(tasks) != switch_times.size + 1:
+        raise InvalidInputError(f"need len(switch_times) + 1 = {switch_times.size + 1} tasks, got "
+                         f"{len(tasks)}")
+    bad = [k for k in tasks if not 0 <= k < M]
+    if bad:
+        raise InvalidInputError(f"task index {bad[0]} out of range for {M} tasks")
+    edges = np.concatenate([[0.0], switch_times, [float(t_end)]])
+    if np.any(np.diff(edges) <= 0):
+        raise InvalidInputError("switch_times must be increasing and inside (0, t_end)")
+    x_eq = np.array([neural.equilibrium(d) for d in biases])
+    n_p = plants[0].A.shape[0]
+
+    z_eq = np.array([neural.pre_activation(x, d) for x, d in zip(x_eq, biases)])
+    ts, ys, xs, us, seg = [], [], [], [], []
+    x_p, x = np.zeros(n_p), x_eq[tasks[0]].copy()
+    diverged = None
+    for k, task in enumerate(tasks):
+        P = plants[task]
+        x_p = x_p + impulse * P.B[:, input]
+        # Deviation from the new task's equilibrium: x itself is carried over.
+        s0 = np.concatenate([x_p, x - x_eq[task]])
+        sol = _integrate(P, neural, z_eq[task], s0, (edges[k], edges[k + 1]),
+                         np.linspace(edges[k], edges[k + 1], points), rtol=rtol, atol=atol,
+                         blowup=blowup, method=method)
+        t_k, y_k = sol.t, sol.y
+        if sol.status == 1:      # keep the state at the divergence event as the last sample
+            t_k = np.append(t_k, sol.t_events[0][0])
+            y_k = np.hstack([y_k, sol.y_events[0][0][:, None]])
+        dx = y_k[n_p:]
+        ts.append(t_k)
+        ys.append((P.C @ y_k[:n_p]).T)
+        xs.append((dx + x_eq[task][:, None]).T)
+        us.append((neural.C @ dx).T)
+        seg.append(np.full(t_k.size, k))
+        if sol.status == 1:
+            diverged = float(sol.t_events[0][0])
+            break
+        x_p, x = sol.y[:n_p, -1], sol.y[n_p:, -1] + x_eq[task]
+    run = SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
+                       np.concatenate(seg), switch_times, tasks, diverged_at=diverged)
+    if controllers is not None:
+        run.t_desired, run.y_desired = _linear_switching(plants, controllers, tasks, edges,
+                                                         impulse, input, points)
+    return run
+
+
+def _linear_switching(plants, controllers, tasks, edges, impulse, input, points):
+    ctrl = [as_controller(c) for c in controllers]
+    if len(ctrl) != len(plants):
+        raise InvalidInputError(f"need one controller per plant: got {len(ctrl)} for {len(plants)}")
+    sizes = {c.A.shape[0] for c in ctrl}
+    if len(sizes) != 1:
+        raise InvalidInputError("desired controllers of different state sizes cannot carry their "
+                         "state over a switch")
+    n_p = plants[0].A.shape[0]
+    state = np.zeros(n_p + ctrl[0].A.shape[0])
+    ts, ys = [], []
+    for k, task in enumerate(tasks):
+        A, _, C = loop_matrices(plants[task], *ctrl[task])
+        state = state.copy()
+        state[:n_p] += impulse * plants[task].B[:, input]
+        t = np.linspace(edges[k], edges[k + 1], points)
+        E = scipy.linalg.expm(A * (t[1] - t[0]))
+        out = np.empty((t.size, C.shape[0]))
+        out[0] = C @ state
+        for j in range(1, t.size):
+            state = E @ state
+            out[j] = C @ state
+        ts.append(t)
+        ys.append(out)
+    return np.concatenate(ts), np.vstack(ys)

@@ -1,0 +1,173 @@
+"""Where fits start and how long they run: starting points and budgets.
+
+:func:`random_starts` draws feasible random starts, :func:`structured_starts` the
+controller of Theorem 3's construction, :func:`initial_point` turns a user's start into
+a parameter vector; :data:`BUDGETS` (one table) fixes the default number of starts and
+iterations of the ``"multistart"`` method for every ``(M, N)``, :func:`default_budget`
+reads it, and :func:`halving_cuts` chooses the successive-halving schedule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .activation import logit
+from .bounds import upper_bound
+from .exceptions import InvalidInputError
+from .multitask_objective import MultiTaskObjective
+from .optimize import EARLY_HALVING_CUTS, HALVING_CUTS
+from .results import FitResult
+from .targets import Target
+
+__all__ = ["random_starts", "structured_starts", "initial_point", "BUDGETS", "default_budget",
+           "budget_table", "halving_cuts"]
+
+
+def random_starts(objective: MultiTaskObjective, count: int, rng: np.random.Generator,
+                  *, radius: float = 0.9, self_inhibition=None, z_scale: float = 1.0):
+    """Random feasible starting vectors, shape (count, P).
+
+    ``W = R - diag(a)`` with ``R`` Gaussian scaled to spectral norm ``radius < 1`` and
+    ``a = 0`` (default) or, with ``self_inhibition = (lo, hi)``, ``a`` log-uniform in
+    ``[lo, hi]``.  Every ``-I + D_i W = -(I + D_i diag(a)) + D_i R`` is then Hurwitz
+    whatever the ``z_i``: its symmetric part is below ``-(1 - radius) I`` because every
+    gain lies in (0, 1).  ``B`` and ``C`` have entries ``N(0, 1/N)``; ``z`` entries
+    ``N(0, z_scale^2)``, clipped to ``0.9 z_max``.
+    """
+    if not 0 < radius < 1:
+        raise InvalidInputError(f"radius must lie in (0, 1), got {radius!r}")
+    N, m, p, M = objective.N, objective.m, objective.p, objective.M
+    W = rng.standard_normal((count, N, N))
+    W *= radius / np.linalg.norm(W, 2, axis=(1, 2))[:, None, None]
+    if self_inhibition is not None:
+        lo, hi = self_inhibition
+        a = np.exp(rng.uniform(np.log(lo), np.log(hi), (count, N)))
+        W -= a[:, :, None] * np.eye(N)
+    B = rng.standard_normal((count, N, m)) / np.sqrt(N)
+    C = rng.standard_normal((count, p, N)) / np.sqrt(N)
+    z = np.clip(z_scale * rng.standard_normal((count, M, N)),
+                -0.9 * objective.z_max, 0.9 * objective.z_max)
+    return objective.pack(W, B, C, z)
+
+
+def structured_starts(objective: MultiTaskObjective) -> np.ndarray:
+    """Starts built from the targets, shape (k, P), k in {0, 1}.
+
+    The controller of the proof of Theorem 3 (:func:`mtcontrol.bounds.upper_bound`): the
+    balanced truncation of the parallel system of all targets, realized with every
+    ``D_i = 1/2`` -- one linearization for all tasks, whose cost is the bound's
+    construction cost.  Empty if the construction is infeasible.
+    """
+    targets = [Target(t.A, t.B, t.C) for t in objective.targets]
+    try:
+        c = upper_bound(targets, objective.N).construction
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+        return np.zeros((0, objective.n_params))
+    x = objective.pack(c.W, c.B, c.C, np.clip(c.pre_activation, -0.9 * objective.z_max,
+                                               0.9 * objective.z_max))[None]
+    return x[np.isfinite(objective.evaluate(x)[0])]
+
+
+def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
+    """A user-supplied start as a parameter vector.
+
+    ``init`` is a :class:`FitResult` or a mapping with ``W``, ``B``, ``C`` and either the
+    gains ``D`` ((M, N), in (0, 1)) or the pre-activations ``pre_activation`` ((M, N));
+    pre-activations beyond ``z_max`` are clipped to it.
+    """
+    if isinstance(init, FitResult):
+        W, B, C, z = init.controller.W, init.controller.B, init.controller.C, init.pre_activation
+    else:
+        try:
+            W, B, C = (np.asarray(init[k], dtype=float) for k in ("W", "B", "C"))
+        except (KeyError, TypeError):
+            raise InvalidInputError("init must be a FitResult or a mapping with W, B, C and D "
+                             "(or pre_activation)") from None
+        if "pre_activation" in init:
+            z = np.asarray(init["pre_activation"], dtype=float)
+        elif "D" in init:
+            D = np.asarray(init["D"], dtype=float)
+            if not np.all((D > 0) & (D < 1)):
+                raise InvalidInputError("init: D must lie strictly inside (0, 1)")
+            z = logit(D)
+        else:
+            raise InvalidInputError("init needs D or pre_activation")
+    N, m, p, M = objective.N, objective.m, objective.p, objective.M
+    for name, arr, shape in (("W", W, (N, N)), ("B", B, (N, m)), ("C", C, (p, N)),
+                             ("D/pre_activation", z, (M, N))):
+        if np.shape(arr) != shape:
+            raise InvalidInputError(f"init: {name} must have shape {shape}, got {np.shape(arr)}")
+    lim = objective.z_max * (1 - 1e-9)
+    return objective.pack(W, B, C, np.clip(z, -lim, lim))
+
+
+#: The default budget of the ``"multistart"`` method: rows ``(N_max, M_max, restarts,
+#: maxiter)``, the first row with ``N <= N_max`` and ``M <= M_max`` applies (``None``:
+#: no limit).  Small controllers have genuine local minima and cheap iterations, so many
+#: starts pay; larger ones need long runs into far-out valleys (the final cost falls
+#: much faster than linearly with the iterations of the surviving runs) while an
+#: iteration costs ``O(P^3)`` per run (``P`` parameters), so few starts and long runs
+#: pay.  The rows for (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
+#: target sets so that a fit takes at most about 1/20 of the naive multistart's time
+#: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
+BUDGETS = (
+    (2, None, 32, 600),
+    (4, 6, 8, 600),
+    (4, 8, 20, 800),
+    (4, None, 16, 700),
+    (6, None, 6, 500),
+    (None, None, 4, 400),
+)
+
+
+def _range(previous, limit) -> str:
+    lo = 1 if previous is None else previous + 1
+    if limit is None:
+        return f">= {lo}"
+    return str(lo) if lo == limit else f"{lo}-{limit}"
+
+
+def budget_table() -> str:
+    """:data:`BUDGETS` as a text table (used by the docs and ``mtcontrol fit --help``)."""
+    lines = ["N       M       restarts  maxiter"]
+    prev_n, prev_m = None, {}
+    for n_max, m_max, restarts, maxiter in BUDGETS:
+        n_text = _range(prev_n, n_max)
+        m_text = _range(prev_m.get(n_max), m_max)
+        lines.append(f"{n_text:<8}{m_text:<8}{restarts:<10}{maxiter}")
+        prev_m[n_max] = m_max
+        if m_max is None:
+            prev_n = n_max
+    return "\n".join(lines)
+
+
+def default_budget(M: int, N: int) -> tuple[int, int]:
+    """Default ``(restarts, maxiter)`` of the ``"multistart"`` method, from :data:`BUDGETS`.
+
+    ::
+
+{table}
+    """
+    for n_max, m_max, restarts, maxiter in BUDGETS:
+        if (n_max is None or N <= n_max) and (m_max is None or M <= m_max):
+            return restarts, maxiter
+    raise AssertionError("the last row of BUDGETS has no limits")  # pragma: no cover
+
+
+default_budget.__doc__ = default_budget.__doc__.format(
+    table="\n".join("        " + line for line in budget_table().splitlines()))
+
+
+def halving_cuts(starts: int, N: int) -> tuple:
+    """The fractions of ``maxiter`` at which :func:`fit` halves the running starts.
+
+    With more than 16 starts and ``N > 2`` the first cut comes after 10 % of the
+    iterations (:data:`~mtcontrol.optimize.EARLY_HALVING_CUTS`), else after 20 %
+    (:data:`~mtcontrol.optimize.HALVING_CUTS`): many starts are cheap to screen early,
+    while a few need the time to separate, and so do the genuinely different local
+    minima of ``N <= 2``.  For (8, 4), 20 starts cut early cost about what 12 to 16 cost
+    with the later cuts, and remove most of the sets where 12 starts all missed the
+    naive multistart's basin (32 benchmark sets: 90th percentile of the cost ratio 2.05
+    -> 0.92, worst 4.2 -> 1.3); for ``N <= 2`` early cuts made the median worse.
+    """
+    return EARLY_HALVING_CUTS if starts > 16 and N > 2 else HALVING_CUTS
