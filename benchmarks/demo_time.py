@@ -40,7 +40,8 @@ def main(argv=None) -> int:
             times.append(wall)
             summary = json.loads((Path(tmp) / "summary.json").read_text())
             print(f"run {k + 1}: {wall:.1f} s wall (load average {load0[0]:.2f} -> "
-                  f"{load1[0]:.2f}); closed-loop fit {summary['closed_loop_fit']['seconds']:.1f} s, "
+                  f"{load1[0]:.2f}); closed-loop fit "
+                  f"{summary['closed_loop_fit']['seconds']:.1f} s, "
                   f"paper fit {summary['paper_fit']['seconds']:.1f} s", flush=True)
             if args.keep and k == args.repeat - 1:
                 shutil.copytree(tmp, args.keep, dirs_exist_ok=True)

@@ -15,13 +15,24 @@ The names below are the public interface; each lives in a module of one idea
 from ._deprecation import forward, install_module_alias
 from .activation import logit, sigmoid, softplus, softplus_inverse
 from .adaptation import adapt
-from .bounds import (impulse_lower_bound, impulse_peak_error, l1_error, scalar_l1_lower_bound,
-                     trivial_bound, upper_bound)
+from .bounds import (
+    impulse_lower_bound,
+    impulse_peak_error,
+    l1_error,
+    scalar_l1_lower_bound,
+    trivial_bound,
+    upper_bound,
+)
 from .closed_loop_fit import fit_closed_loop
 from .controller import EquilibriumInfo, NeuralController
 from .demo import run_demo
-from .exceptions import (ConvergenceWarning, EquilibriumError, InvalidInputError,
-                         MtcontrolError, NotHurwitzError)
+from .exceptions import (
+    ConvergenceWarning,
+    EquilibriumError,
+    InvalidInputError,
+    MtcontrolError,
+    NotHurwitzError,
+)
 from .fitting import fit
 from .io import load_targets, save_targets
 from .loops import feedback_loop, loop_errors, loops, neural_loop
@@ -30,8 +41,16 @@ from .objective import CostEvaluation, cost_and_gradient, evaluate_cost, task_co
 from .plants import benchmark_controllers, benchmark_plants, lqg_controller
 from .results import AdaptResult, FitResult
 from .simulation import nonlinear_impulse_response, simulate_switching
-from .targets import (Plant, Target, as_plant, as_target, as_targets, h2_norm_squared,
-                      random_targets, to_statespace)
+from .targets import (
+    Plant,
+    Target,
+    as_plant,
+    as_target,
+    as_targets,
+    h2_norm_squared,
+    random_targets,
+    to_statespace,
+)
 
 __version__ = "0.2.0"
 

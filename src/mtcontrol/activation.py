@@ -9,7 +9,8 @@ elementwise and evaluated in overflow-free forms.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import expit, logit as _logit
+from scipy.special import expit
+from scipy.special import logit as _logit
 
 __all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
 

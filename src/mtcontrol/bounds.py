@@ -37,7 +37,14 @@ from ._validation import check_positive_int
 from .activation import logit, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
-from .lti import HSV_RTOL, BalancedRealization, balanced_realization, h2_squared, hinf_norm, peak_norm
+from .lti import (
+    HSV_RTOL,
+    BalancedRealization,
+    balanced_realization,
+    h2_squared,
+    hinf_norm,
+    peak_norm,
+)
 from .objective import NotHurwitzError, evaluate_cost
 from .targets import Target, as_targets, h2_norm_squared
 
@@ -331,17 +338,20 @@ def _controller_and_gains(result_or_W, B, C, D, targets):
     """``(W, B, C, D, targets)`` from a FitResult-like object or explicit arrays."""
     if hasattr(result_or_W, "controller") and hasattr(result_or_W, "targets"):
         if any(v is not None for v in (B, C, D, targets)):
-            raise InvalidInputError("give either a FitResult or explicit W, B, C, D, targets, not both")
+            raise InvalidInputError(
+                "give either a FitResult or explicit W, B, C, D, targets, not both")
         c = result_or_W.controller
-        return c.W, c.B, c.C, np.asarray(result_or_W.D, dtype=float), as_targets(result_or_W.targets)
+        D = np.asarray(result_or_W.D, dtype=float)
+        return c.W, c.B, c.C, D, as_targets(result_or_W.targets)
     if any(v is None for v in (B, C, D, targets)):
         raise InvalidInputError("without a FitResult, W, B, C, D and targets are all needed")
     targets = as_targets(targets)
     ctrl = NeuralController(result_or_W, B, C)
     D = np.atleast_2d(np.asarray(D, dtype=float))
     if D.shape != (len(targets), ctrl.N):
-        raise InvalidInputError(f"D must have shape ({len(targets)}, {ctrl.N}) (one row per target), "
-                         f"got {D.shape}")
+        raise InvalidInputError(
+            f"D must have shape ({len(targets)}, {ctrl.N}) (one row per target), "
+            f"got {D.shape}")
     if (ctrl.m, ctrl.p) != (targets[0].m, targets[0].p):
         raise InvalidInputError(f"the controller has {ctrl.m} inputs and {ctrl.p} outputs, the "
                          f"targets {targets[0].m} and {targets[0].p}")
@@ -558,7 +568,8 @@ def l1_error(targets, r=None, x=None, *, per_task=False):
         result = targets
         c = result.controller
         if c.N != 1:
-            raise InvalidInputError(f"l1_error needs a first-order controller (N = 1), got N = {c.N}")
+            raise InvalidInputError(
+                f"l1_error needs a first-order controller (N = 1), got N = {c.N}")
         targets = result.targets
         r = float(c.B[0, 0] * c.C[0, 0])
         x = -1.0 + np.asarray(result.D, dtype=float)[:, 0] * c.W[0, 0]

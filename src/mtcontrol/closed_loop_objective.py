@@ -114,16 +114,18 @@ class ClosedLoopObjective(MultiTaskObjective):
             A_d, B_d, C_d = loop_matrices(P, t.A, t.B, t.C)
             abscissa = np.linalg.eigvals(A_d).real.max()
             if abscissa >= min(0.0, self.shift):
-                raise InvalidInputError(f"desired loop {i} (plant {i} with target {i}) is not stable "
-                                 f"enough: largest pole real part {abscissa:.6g} "
-                                 f"(shift {self.shift:g})")
+                raise InvalidInputError(
+                    f"desired loop {i} (plant {i} with target {i}) is not stable "
+                    f"enough: largest pole real part {abscissa:.6g} "
+                    f"(shift {self.shift:g})")
             norms0.append(h2_squared(A_d, B_d, C_d))
             desired.append((A_d - self.shift * np.eye(A_d.shape[0]), B_d, C_d))
         self.desired_h2_squared = np.array(norms0)
         if isinstance(weights, str) and weights == "relative":
             self.weights = 1.0 / self.desired_h2_squared
         elif isinstance(weights, str):
-            raise InvalidInputError(f"weights must be None, 'relative' or an array, got {weights!r}")
+            raise InvalidInputError(
+                f"weights must be None, 'relative' or an array, got {weights!r}")
         else:
             self.weights = resolve_weights(weights, self.targets)
         self._groups = self._make_groups(desired)
@@ -134,7 +136,9 @@ class ClosedLoopObjective(MultiTaskObjective):
             keys.setdefault((P.A.shape[0], A_d.shape[0]), []).append(i)
         groups = []
         for tasks in keys.values():
-            st = lambda f: np.stack([f(i) for i in tasks])  # noqa: E731
+            def st(f, tasks=tasks):
+                return np.stack([f(i) for i in tasks])
+
             B_n = st(lambda i: np.vstack([self.plants[i].B,
                                           np.zeros((self.N, self.plants[i].B.shape[1]))]))
             C_n = st(lambda i: np.hstack([self.plants[i].C,
@@ -150,7 +154,7 @@ class ClosedLoopObjective(MultiTaskObjective):
                 np.array([h2_squared(A_d[j], B_d[j], C_d[j]) for j in range(len(tasks))])))
         return groups
 
-    def with_shift(self, shift, barrier=0.0) -> "ClosedLoopObjective":
+    def with_shift(self, shift, barrier=0.0) -> ClosedLoopObjective:
         """The same objective with another stability shift and barrier (weights kept)."""
         return ClosedLoopObjective(self.targets, self.plants, self.N, weights=self.weights,
                                    z_max=self.z_max, shift=shift, barrier=barrier)

@@ -151,7 +151,8 @@ class NeuralController:
             norm0, t = np.linalg.norm(F), 1.0
             while t > 1e-8:
                 x_new = x - t * step
-                if np.linalg.norm(x_new - softplus(self.pre_activation(x_new, d))) < (1 - 1e-4 * t) * norm0:
+                residual = np.linalg.norm(x_new - softplus(self.pre_activation(x_new, d)))
+                if residual < (1 - 1e-4 * t) * norm0:
                     break
                 t *= 0.5
             else:
@@ -242,7 +243,7 @@ class NeuralController:
             for alpha in (0.5, 0.1, 0.02):
                 xk = x.copy()
                 settled = False
-                for k in range(20000):
+                for k in range(20000):  # noqa: B007 - k counts the iterations
                     x_next = (1 - alpha) * xk + alpha * softplus(self.pre_activation(xk, d))
                     if not np.all(np.abs(x_next) < _DIVERGED):
                         break
@@ -306,11 +307,13 @@ class NeuralController:
         """
         D = np.asarray(D, dtype=float)
         if D.shape[-1:] != (self.N,) or D.ndim not in (1, 2):
-            raise InvalidInputError(f"D must have shape ({self.N},) or (M, {self.N}), got {D.shape}")
+            raise InvalidInputError(
+                f"D must have shape ({self.N},) or (M, {self.N}), got {D.shape}")
         bad = ~((D > 0) & (D < 1))
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise InvalidInputError(f"D must lie strictly inside (0, 1); D{list(idx)} = {float(D[idx])!r}")
+            raise InvalidInputError(
+                f"D must lie strictly inside (0, 1); D{list(idx)} = {float(D[idx])!r}")
         return self.bias_for_pre_activation(logit(D))
 
     def bias_for_pre_activation(self, z):

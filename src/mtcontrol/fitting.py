@@ -42,8 +42,13 @@ from .activation import logit, sigmoid
 from .closed_loop_fit import fit_closed_loop
 from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
-from .optimize import (SinhCoordinates, batch_bfgs, batch_gradient_descent, batch_trust_region,
-                       halving_schedule)
+from .optimize import (
+    SinhCoordinates,
+    batch_bfgs,
+    batch_gradient_descent,
+    batch_trust_region,
+    halving_schedule,
+)
 from .results import FitResult
 from .starts import default_budget, halving_cuts, initial_point, random_starts, structured_starts
 

@@ -36,7 +36,8 @@ def load_targets(path) -> list[Target]:
         raise InvalidInputError(f"targets file {path}: expected a list of {{A, B, C}} objects")
     for i, item in enumerate(data):
         if not isinstance(item, dict):
-            raise InvalidInputError(f"targets file {path}: target {i} is not an object with A, B, C")
+            raise InvalidInputError(
+                f"targets file {path}: target {i} is not an object with A, B, C")
     try:
         return as_targets(data)
     except ValueError as exc:

@@ -49,7 +49,8 @@ def as_plants(plants, M=None, *, m=None, p=None) -> list[Plant]:
         plants = [plants]
     items = list(plants)
     if M is not None and len(items) != M:
-        raise InvalidInputError(f"need one plant per target: got {len(items)} plants for {M} targets")
+        raise InvalidInputError(
+            f"need one plant per target: got {len(items)} plants for {M} targets")
     out = [as_plant(P, f"plant {i}") for i, P in enumerate(items)]
     for i, P in enumerate(out):
         if m is not None and P.C.shape[0] != m:
@@ -123,7 +124,7 @@ def neural_loop(plant, neural: NeuralController, d=None, *, D=None, name=None):
 
 
 def loops(result, plants, *, desired=True):
-    """The desired and the linearized neural loops of a :class:`~mtcontrol.fit.FitResult`.
+    """The desired and the linearized neural loops of a :class:`~mtcontrol.results.FitResult`.
 
     Returns
     -------
@@ -141,7 +142,7 @@ def loops(result, plants, *, desired=True):
 
 
 def loop_errors(result, plants) -> dict:
-    """Per-loop closed-loop diagnostics of a :class:`~mtcontrol.fit.FitResult`.
+    """Per-loop closed-loop diagnostics of a :class:`~mtcontrol.results.FitResult`.
 
     For every task: the squared H2 distance between the desired loop (plant with
     target) and the linearized neural loop, its ratio to the desired loop's squared

@@ -95,7 +95,8 @@ def resolve_weights(weights, targets) -> np.ndarray:
         return np.ones(M)
     if isinstance(weights, str):
         if weights != "relative":
-            raise InvalidInputError(f"weights must be None, 'relative' or an array, got {weights!r}")
+            raise InvalidInputError(
+                f"weights must be None, 'relative' or an array, got {weights!r}")
         norms = np.array([t.h2_squared for t in targets])
         zero = np.flatnonzero(norms <= 0)
         if zero.size:
@@ -106,7 +107,8 @@ def resolve_weights(weights, targets) -> np.ndarray:
         raise InvalidInputError(f"weights must have shape ({M},) (one per target), got {w.shape}")
     bad = np.flatnonzero(~np.isfinite(w) | (w <= 0))
     if bad.size:
-        raise InvalidInputError(f"weights[{bad[0]}] = {float(w[bad[0]])!r} is not a positive finite number")
+        raise InvalidInputError(
+            f"weights[{bad[0]}] = {float(w[bad[0]])!r} is not a positive finite number")
     return w
 
 
@@ -123,7 +125,8 @@ def check_parameters(W, B, C, D, targets):
     M = len(targets)
     for name, arr, shape in (("B", B, (N, m)), ("C", C, (p, N)), ("D", D, (M, N))):
         if arr.shape != shape:
-            raise InvalidInputError(f"{name} must have shape {shape} for these targets, got {arr.shape}")
+            raise InvalidInputError(
+                f"{name} must have shape {shape} for these targets, got {arr.shape}")
     for name, arr in (("W", W), ("B", B), ("C", C), ("D", D)):
         if not np.all(np.isfinite(arr)):
             raise InvalidInputError(f"{name} has NaN or inf entries")

@@ -22,7 +22,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs, dtrtrs as trtrs
+from scipy.linalg.lapack import dpotrf as potrf
+from scipy.linalg.lapack import dpotrs as potrs
+from scipy.linalg.lapack import dtrtrs as trtrs
 
 __all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
            "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
@@ -150,7 +152,8 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
             rho = 1.0 / sy[upd]
             Hy = np.einsum("kpq,kq->kp", Hk, yk)
             yHy = np.einsum("kp,kp->k", yk, Hy)
-            H[upd] = (Hk + ((rho * rho * yHy + rho)[:, None, None] * sk[:, :, None] * sk[:, None, :])
+            coef = (rho * rho * yHy + rho)[:, None, None]
+            H[upd] = (Hk + (coef * sk[:, :, None] * sk[:, None, :])
                       - rho[:, None, None] * (Hy[:, :, None] * sk[:, None, :]
                                               + sk[:, :, None] * Hy[:, None, :]))
         x, f, g = x_new, f_new, g_new

@@ -15,13 +15,14 @@ second-order single-input single-output systems ``x' = A x + B u``, ``y = C x``:
     The same with friction: ``A[1, 1] = -gamma / J_t``.  The paper prints
     ``+gamma / J_t``, which would inject energy; friction dissipates it.
 ``bicycle``
-    ``A = [[0, 1], [M g h / J_b, 0]]``, ``B = [D v0 / (b J_b), M v0^2 h / (b J_b)]``,
+    ``A = [[0, 1], [M g h / J_b, 0]]``, ``B = [D_b v0 / (b J_b), M v0^2 h / (b J_b)]``,
     ``C = [1, 0]``; the paper's ``m`` and ``J`` in this row are the table's ``M`` and
-    ``J_b``.
+    ``J_b``, and its ``D`` (the bicycle's inertia product) is ``D_b`` here, so that
+    ``D`` keeps its one meaning in this package: the gains.
 
 The desired controllers of the example are "LQRs with identity cost matrices".  A
 controller that is interconnected with the plant through its output must be dynamic,
-so (as fixed in SPEC section 4) we use the observer-based LQG controller
+so we use the observer-based LQG controller
 ``(A - B K - L C, L, -K)``: ``K`` the LQR gain with state weight ``I`` and input
 weight ``1``, ``L`` the Kalman gain with identity process noise on every state and
 unit measurement noise.  Its input is the plant output and its output the plant input.
@@ -29,8 +30,12 @@ unit measurement noise.  Its input is the plant output and its output the plant 
 
 from __future__ import annotations
 
+import warnings
+
 import control
 import numpy as np
+
+from .exceptions import InvalidInputError
 
 __all__ = ["PARAMETERS", "PLANT_NAMES", "benchmark_plants", "benchmark_controllers",
            "lqg_controller"]
@@ -41,7 +46,7 @@ PARAMETERS = {
     # pendulum and aircraft
     "J_p": 0.006, "m": 0.2, "l": 0.3, "gamma": 0.01, "J": 0.0475, "r": 25.0,
     # bicycle
-    "D": 4.8, "v0": 2.5, "M": 8.0, "h": 1.0, "b": 1.2, "J_b": 8.0,
+    "D_b": 4.8, "v0": 2.5, "M": 8.0, "h": 1.0, "b": 1.2, "J_b": 8.0,
 }
 
 #: Plant names in the order of the paper's figure.
@@ -59,7 +64,8 @@ def benchmark_plants(parameters=None) -> dict:
     Parameters
     ----------
     parameters : dict, optional
-        Overrides of :data:`PARAMETERS` (same keys).
+        Overrides of :data:`PARAMETERS` (same keys; the key ``"D"`` of mtcontrol 0.1.0
+        is still read as ``"D_b"``, with a ``DeprecationWarning``).
 
     Returns
     -------
@@ -68,10 +74,15 @@ def benchmark_plants(parameters=None) -> dict:
         ``control.StateSpace`` with two states, ``y = x_1`` (the angle), ``D = 0``.
     """
     p = dict(PARAMETERS)
+    if parameters and "D" in parameters:
+        warnings.warn('plant parameter "D" is deprecated; use "D_b"', DeprecationWarning,
+                      stacklevel=2)
+        parameters = {("D_b" if k == "D" else k): v for k, v in parameters.items()}
     if parameters:
         unknown = sorted(set(parameters) - set(PARAMETERS))
         if unknown:
-            raise ValueError(f"unknown plant parameter(s) {unknown}; known: {sorted(PARAMETERS)}")
+            raise InvalidInputError(
+                f"unknown plant parameter(s) {unknown}; known: {sorted(PARAMETERS)}")
         p.update({k: float(v) for k, v in parameters.items()})
     g = p["g"]
     J_t = p["J_p"] + p["m"] * p["l"] ** 2
@@ -82,7 +93,7 @@ def benchmark_plants(parameters=None) -> dict:
         "pendulum_friction": _ss([[0, 1], [p["m"] * g * p["l"] / J_t, -p["gamma"] / J_t]],
                                  [0, 1 / J_t], [1, 0], "pendulum_friction"),
         "bicycle": _ss([[0, 1], [p["M"] * g * p["h"] / p["J_b"], 0]],
-                       [p["D"] * p["v0"] / (p["b"] * p["J_b"]),
+                       [p["D_b"] * p["v0"] / (p["b"] * p["J_b"]),
                         p["M"] * p["v0"] ** 2 * p["h"] / (p["b"] * p["J_b"])],
                        [1, 0], "bicycle"),
     }
@@ -132,13 +143,14 @@ def lqg_controller(plant, *, Q=None, R=None, process_noise=None, measurement_noi
         detectable (the message names the plant and the offending mode).
     """
     if not isinstance(plant, control.StateSpace):
-        raise ValueError(f"plant must be a control.StateSpace, got {type(plant).__name__}")
+        raise InvalidInputError(f"plant must be a control.StateSpace, got {type(plant).__name__}")
     label = f"plant {plant.name!r}"
     if not plant.isctime():
-        raise ValueError(f"{label} is discrete time (dt={plant.dt}); LQG needs continuous time")
+        raise InvalidInputError(
+            f"{label} is discrete time (dt={plant.dt}); LQG needs continuous time")
     A, B, C = (np.asarray(M, dtype=float) for M in (plant.A, plant.B, plant.C))
     if np.any(np.asarray(plant.D) != 0):
-        raise ValueError(f"{label} has a nonzero feedthrough D; the loop needs a strictly "
+        raise InvalidInputError(f"{label} has a nonzero feedthrough D; the loop needs a strictly "
                          "proper plant")
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     Q = np.eye(n) if Q is None else np.atleast_2d(np.asarray(Q, dtype=float))
@@ -149,14 +161,14 @@ def lqg_controller(plant, *, Q=None, R=None, process_noise=None, measurement_noi
     for key, arr, k in (("Q", Q, n), ("R", R, m), ("process_noise", V, n),
                         ("measurement_noise", Wn, p)):
         if arr.shape != (k, k):
-            raise ValueError(f"{label}: {key} must have shape ({k}, {k}), got {arr.shape}")
+            raise InvalidInputError(f"{label}: {key} must have shape ({k}, {k}), got {arr.shape}")
     lam = _uncontrollable_mode(A, B)
     if lam is not None:
-        raise ValueError(f"{label} is not stabilizable: mode {lam:.6g} cannot be moved "
+        raise InvalidInputError(f"{label} is not stabilizable: mode {lam:.6g} cannot be moved "
                          "by the input, so no LQR gain exists")
     lam = _uncontrollable_mode(A.T, C.T)
     if lam is not None:
-        raise ValueError(f"{label} is not detectable: mode {lam:.6g} is not seen by the "
+        raise InvalidInputError(f"{label} is not detectable: mode {lam:.6g} is not seen by the "
                          "output, so no Kalman gain exists")
     K, _, _ = control.lqr(A, B, Q, R)
     # The Kalman gain is the LQR gain of the dual system (A^T, C^T) with weights (V, W).

@@ -182,7 +182,7 @@ class FitResult(TaskViews, _Persistent):
 
     @classmethod
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,
-                       start_time, info=None) -> "FitResult":
+                       start_time, info=None) -> FitResult:
         """The result at the parameter vector ``theta`` of a
         :class:`~mtcontrol.multitask_objective.MultiTaskObjective`."""
         cost, _, task = objective.evaluate_tasks(theta)
@@ -227,7 +227,7 @@ class FitResult(TaskViews, _Persistent):
         })
 
     @classmethod
-    def from_dict(cls, data: dict) -> "FitResult":
+    def from_dict(cls, data: dict) -> FitResult:
         """The inverse of :meth:`to_dict`."""
         cls._check_header(data)
         return cls(
@@ -320,7 +320,7 @@ class AdaptResult(TaskViews, _Persistent):
         })
 
     @classmethod
-    def from_dict(cls, data: dict) -> "AdaptResult":
+    def from_dict(cls, data: dict) -> AdaptResult:
         """The inverse of :meth:`to_dict`."""
         cls._check_header(data)
         t = data["target"]

@@ -234,7 +234,8 @@ class SwitchingRun:
 
 def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
                        *, impulse=0.0, input=0, controllers=None, points=400,
-                       rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP, method=STIFF_METHOD) -> SwitchingRun:
+                       rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
+                       method=STIFF_METHOD) -> SwitchingRun:
     """One run in which the plant changes at given instants and the controller switches
     only its bias.
 

@@ -159,7 +159,7 @@ default_budget.__doc__ = default_budget.__doc__.format(
 
 
 def halving_cuts(starts: int, N: int) -> tuple:
-    """The fractions of ``maxiter`` at which :func:`fit` halves the running starts.
+    """The fractions of ``maxiter`` at which :func:`mtcontrol.fit` halves the running starts.
 
     With more than 16 starts and ``N > 2`` the first cut comes after 10 % of the
     iterations (:data:`~mtcontrol.optimize.EARLY_HALVING_CUTS`), else after 20 %

@@ -52,10 +52,10 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
 
 from ._serialize import atomic_write_text, jsonable
 from ._validation import check_positive_int
@@ -151,7 +151,8 @@ class Task:
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 1, label)
         if self.method not in METHODS:
-            raise InvalidInputError(f"{label}: method must be one of {METHODS}, got {self.method!r}")
+            raise InvalidInputError(
+                f"{label}: method must be one of {METHODS}, got {self.method!r}")
         if not isinstance(self.bound, bool):
             raise InvalidInputError(f"{label}: bound must be True or False, got {self.bound!r}")
 
@@ -246,7 +247,7 @@ class ResultStore:
         self._lock = None
         self._fd = None
 
-    def __enter__(self) -> "ResultStore":
+    def __enter__(self) -> ResultStore:
         self.directory.mkdir(parents=True, exist_ok=True)
         import fcntl  # POSIX only: imported here so that the package loads everywhere
         self._lock = open(self.directory / LOCK_NAME, "a")
@@ -255,7 +256,8 @@ class ResultStore:
         except BlockingIOError:
             self._lock.close()
             self._lock = None
-            raise InvalidInputError(f"{self.directory} is in use by another running sweep") from None
+            raise InvalidInputError(
+                f"{self.directory} is in use by another running sweep") from None
         try:
             self._load()
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -440,7 +442,8 @@ def _run_processes(tasks, workers) -> Iterator[dict]:
 
 def _run_dask(tasks, scheduler) -> Iterator[dict]:
     try:
-        from distributed import Client, as_completed as dask_completed
+        from distributed import Client
+        from distributed import as_completed as dask_completed
     except ImportError as exc:
         raise ImportError("--scheduler needs dask.distributed: pip install 'mtcontrol[dask]'") \
             from exc
@@ -527,10 +530,12 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
     seen = {}
     for i, task in enumerate(tasks):
         if task.key in seen:
-            raise InvalidInputError(f"tasks[{i}] repeats tasks[{seen[task.key]}] ({task.describe()})")
+            raise InvalidInputError(
+                f"tasks[{i}] repeats tasks[{seen[task.key]}] ({task.describe()})")
         seen[task.key] = i
     if scheduler is not None and workers is not None:
-        raise InvalidInputError("give either workers (local processes) or scheduler (Dask), not both")
+        raise InvalidInputError(
+            "give either workers (local processes) or scheduler (Dask), not both")
     if workers is None:
         workers = default_workers()
     _check_int("workers", workers, 0, "run_sweep")

@@ -10,7 +10,8 @@ entries, and input/output sizes that differ between targets.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import control
 import numpy as np
@@ -106,11 +107,13 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
         system = control.ss(system)
     if isinstance(system, control.StateSpace):
         if not system.isctime():
-            raise InvalidInputError(f"{label}: discrete-time systems are not supported (dt={system.dt})")
+            raise InvalidInputError(
+                f"{label}: discrete-time systems are not supported (dt={system.dt})")
         A, B, C, feedthrough = system.A, system.B, system.C, system.D
     elif isinstance(system, scipy.signal.StateSpace):
         if system.dt is not None:
-            raise InvalidInputError(f"{label}: discrete-time systems are not supported (dt={system.dt})")
+            raise InvalidInputError(
+                f"{label}: discrete-time systems are not supported (dt={system.dt})")
         A, B, C, feedthrough = system.A, system.B, system.C, system.D
     elif isinstance(system, dict):
         try:
@@ -125,7 +128,7 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
         raise InvalidInputError(
             f"{label}: expected a control.StateSpace, scipy.signal.StateSpace or an "
             f"(A, B, C) tuple, got {type(system).__name__}"
-        )
+            )
     A = _matrix(A, "A", label)
     B = _matrix(B, "B", label)
     C = _matrix(C, "C", label)
@@ -142,7 +145,7 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
             raise InvalidInputError(
                 f"{label}: nonzero feedthrough D (max |D| = {np.max(np.abs(Dm)):.3g}); "
                 "its H2 norm is infinite, so it cannot be approximated"
-            )
+                )
     if not stable:
         return Target(A, B, C)
     eigs = np.linalg.eigvals(A)
@@ -151,7 +154,7 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
         raise InvalidInputError(
             f"{label} is not stable: eigenvalue {worst:.6g} has real part >= 0 "
             "(its H2 norm is infinite)"
-        )
+            )
     return Target(A, B, C)
 
 
@@ -184,7 +187,8 @@ def as_targets(targets: Sequence) -> list[Target]:
     try:
         items = list(targets)
     except TypeError:
-        raise InvalidInputError(f"targets must be a sequence of systems, got {type(targets).__name__}") from None
+        raise InvalidInputError(
+            f"targets must be a sequence of systems, got {type(targets).__name__}") from None
     if not items:
         raise InvalidInputError("targets is empty: at least one target system is needed")
     out = [as_target(t, f"target {i}") for i, t in enumerate(items)]
@@ -194,7 +198,7 @@ def as_targets(targets: Sequence) -> list[Target]:
             raise InvalidInputError(
                 f"target {i} has {t.m} inputs and {t.p} outputs, but target 0 has "
                 f"{m} inputs and {p} outputs: all targets must share them"
-            )
+                )
     return out
 
 

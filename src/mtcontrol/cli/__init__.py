@@ -5,12 +5,17 @@ package and exposes ``register(subparsers)``; :data:`COMMANDS` lists them in the
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 
 from threadpoolctl import threadpool_limits
 
-COMMANDS = ["fit", "adapt", "reproduce", "bounds", "demo"]
+from .. import __version__
+from ..exceptions import MtcontrolError
+from . import adapt, bounds, demo, fit, reproduce
+
+#: The subcommands in the order ``mtcontrol --help`` lists them.
+MODULES = {"fit": fit, "adapt": adapt, "reproduce": reproduce, "bounds": bounds, "demo": demo}
+COMMANDS = list(MODULES)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,12 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
             "linearizations match a set of desired linear controllers (H2 error)."
         ),
     )
-    from .. import __version__
     parser.add_argument("--version", action="version", version=f"mtcontrol {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMANDS:
-        importlib.import_module(f".{name}", __name__).register(sub)
+    for module in MODULES.values():
+        module.register(sub)
     return parser
 
 
@@ -39,9 +43,12 @@ def main(argv=None) -> int:
         # against 60-100 s for one fit on a loaded 2-core machine).
         with threadpool_limits(limits=1, user_api="blas"):
             return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as exc:
+    except (MtcontrolError, ValueError, OSError) as exc:
         print(f"mtcontrol {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"mtcontrol {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+
 from ..adaptation import adapt
 from ..fitting import METHODS, fit
 from ..io import load_target

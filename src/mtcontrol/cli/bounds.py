@@ -5,9 +5,14 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..bounds import (impulse_lower_bound, impulse_peak_error, l1_error, scalar_l1_lower_bound,
-                      upper_bound)
 from .._validation import check_positive_int
+from ..bounds import (
+    impulse_lower_bound,
+    impulse_peak_error,
+    l1_error,
+    scalar_l1_lower_bound,
+    upper_bound,
+)
 from ..fitting import fit
 from ..io import write_json
 from .common import add_target_arguments, read_targets

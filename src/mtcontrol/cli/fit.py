@@ -4,42 +4,52 @@ from __future__ import annotations
 
 import argparse
 import math
+import textwrap
 
-from ..fitting import METHODS, fit
+from .._defaults import Z_MAX
+from ..fitting import DEFAULT_METHOD, METHODS, fit
+from ..starts import budget_table
 from ..targets import h2_norm_squared
 from .common import add_target_arguments, format_table, read_targets
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults in the help, and the budget table kept as laid out."""
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "fit", help="fit a neural controller to targets (multi-task H2)",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-        description=(
+        formatter_class=_Formatter,
+        description=textwrap.fill(
             "Fit W, B, C and one bias per task so that the linearizations "
             "(-I + D_i W, B, C) of the neural controller match the targets, minimizing "
             "sum_i w_i ||Sigma_i^D - Sigma_i^L||_H2^2. Prints the per-task H2 errors and "
-            "the total; --out saves the result as JSON (mtcontrol.FitResult, version 1)."),
+            "the total; --out saves the result as JSON (mtcontrol.FitResult, version 1).",
+            width=79),
+        epilog="default budget of --method multistart (restarts, maxiter by M and N):\n"
+               + budget_table(),
     )
     add_target_arguments(p)
     p.add_argument("--order", "-N", type=int, required=True, metavar="N",
                    help="controller order N (number of neurons)")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimizer's random starts")
-    p.add_argument("--method", choices=METHODS, default="multistart",
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
                    help="multistart: batched trust-region SR1 in arcsinh coordinates "
                         "from many starts, pruned by successive halving (the default, "
                         "near-best minima); "
                         "bfgs: batched quasi-Newton multistart; paper-gd: the paper's "
                         "plain gradient descent")
     p.add_argument("--restarts", type=int, default=None,
-                   help="number of starts (default: 4-32 for multistart, depending on "
-                        "M and N; 8 otherwise)")
+                   help="number of starts (default: the table below for multistart, 8 "
+                        "otherwise)")
     p.add_argument("--maxiter", type=int, default=None,
-                   help="iterations of the longest-running start (default: 400-800 for "
-                        "multistart, depending on M and N; 2000 bfgs, 20000 paper-gd)")
+                   help="iterations of the longest-running start (default: the table "
+                        "below for multistart; 2000 bfgs, 20000 paper-gd)")
     p.add_argument("--weights", choices=["none", "relative"], default="none",
                    help="task weights: none (the paper's objective) or relative "
                         "(w_i = 1/||Sigma_i^D||^2)")
-    p.add_argument("--z-max", type=float, default=20.0,
+    p.add_argument("--z-max", type=float, default=Z_MAX,
                    help="bound on the pre-activations |z| (inf for none)")
     p.add_argument("--out", metavar="RESULT.json", help="write the FitResult here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")

@@ -7,8 +7,16 @@ import sys
 import time
 from pathlib import Path
 
-from ..experiments import (FIGURES, PAPER, PROTOCOLS, box_summary, expand_figures, figure_tasks,
-                           mean_summary, rows_for)
+from ..experiments import (
+    FIGURES,
+    PAPER,
+    PROTOCOLS,
+    box_summary,
+    expand_figures,
+    figure_tasks,
+    mean_summary,
+    rows_for,
+)
 from ..fitting import DEFAULT_METHOD, METHODS
 from ..plots import box_plot, mean_plot
 from ..sweep import run_sweep
