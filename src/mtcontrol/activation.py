@@ -15,22 +15,22 @@ from scipy.special import logit as _logit
 __all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
 
 
-def softplus(s):
+def softplus(s) -> np.ndarray:
     """``phi(s) = log(1 + exp(s))``, elementwise, without overflow."""
     return np.logaddexp(0.0, np.asarray(s, dtype=float))
 
 
-def sigmoid(s):
+def sigmoid(s) -> np.ndarray:
     """``phi_d(s) = 1 / (1 + exp(-s))``, the derivative of :func:`softplus`."""
     return expit(np.asarray(s, dtype=float))
 
 
-def logit(p):
+def logit(p) -> np.ndarray:
     """Inverse of :func:`sigmoid`: ``log(p / (1 - p))`` for ``p`` in (0, 1)."""
     return _logit(np.asarray(p, dtype=float))
 
 
-def softplus_inverse(y):
+def softplus_inverse(y) -> np.ndarray:
     """Inverse of :func:`softplus` for ``y > 0``: ``y + log(1 - exp(-y))``."""
     y = np.asarray(y, dtype=float)
     return y + np.log(-np.expm1(-y))

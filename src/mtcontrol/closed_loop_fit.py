@@ -68,7 +68,7 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
 
 def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, weights=None,
                     z_max=Z_MAX, init=None, progress=False, stage_iter=30, max_stages=12,
-                    open_loop_maxiter=None):
+                    open_loop_maxiter=None) -> FitResult:
     """Fit the neural controller so that its closed loops match the desired closed loops.
 
     Minimizes the :class:`ClosedLoopObjective` (the H2 distance between the loop of

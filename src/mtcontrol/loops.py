@@ -109,7 +109,8 @@ def as_controller(controller):
     return as_plant(controller, "controller")
 
 
-def neural_loop(plant, neural: NeuralController, d=None, *, D=None, name=None):
+def neural_loop(plant, neural: NeuralController, d=None, *, D=None,
+                name=None) -> control.StateSpace:
     """The linearized neural loop: the plant with ``(-I + D W, B, C)``.
 
     Give either the bias ``d`` (the equilibrium is solved for, and ``D`` follows from
@@ -123,7 +124,7 @@ def neural_loop(plant, neural: NeuralController, d=None, *, D=None, name=None):
     return feedback_loop(plant, Target(A_L, neural.B, neural.C), name=name)
 
 
-def loops(result, plants, *, desired=True):
+def loops(result, plants, *, desired=True) -> list:
     """The desired and the linearized neural loops of a :class:`~mtcontrol.results.FitResult`.
 
     Returns

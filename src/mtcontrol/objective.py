@@ -223,7 +223,8 @@ def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
     return CostEvaluation(float(w @ costs), {"W": gW, "B": gB, "C": gC, "D": gD}, costs)
 
 
-def cost_and_gradient(W, B, C, D, targets, *, weights=None, return_task_costs=False):
+def cost_and_gradient(W, B, C, D, targets, *, weights=None,
+                      return_task_costs=False) -> tuple[float, dict]:
     """Multi-task cost ``J`` (paper eq. 5) and its gradient (Theorem 2).
 
     Parameters
