@@ -1,5 +1,6 @@
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from mtcontrol.activation import logit, sigmoid, softplus, softplus_inverse
 

@@ -7,11 +7,11 @@ import pytest
 
 from mtcontrol import adapt, fit
 from mtcontrol.adaptation import BiasObjective
-from mtcontrol.results import AdaptResult
 from mtcontrol.cli import main
-from mtcontrol.optimize import batch_trust_region
 from mtcontrol.io import save_targets
 from mtcontrol.objective import cost_and_gradient
+from mtcontrol.optimize import batch_trust_region
+from mtcontrol.results import AdaptResult
 from mtcontrol.targets import h2_norm_squared, random_targets
 
 
@@ -70,7 +70,8 @@ def test_held_out_targets_beat_the_trivial_value(trained, N):
         assert a.success and a.h2_error < a.trivial
 
 
-@pytest.mark.parametrize("N, n_axis", [(1, 801), (2, 121), (3, 41)])
+@pytest.mark.parametrize("N, n_axis", [(1, 801), pytest.param(2, 121, marks=pytest.mark.slow),
+                                       pytest.param(3, 41, marks=pytest.mark.slow)])
 def test_adapt_is_within_one_percent_of_a_dense_multistart(trained, N, n_axis):
     _, held_out, fits = trained
     for t in held_out:

@@ -6,16 +6,25 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.optimize import minimize_scalar
 
 from mtcontrol import fit, random_targets
-from mtcontrol.bounds import (RHO_STAR, _l1_terms, impulse_lower_bound, impulse_peak_error,
-                              l1_error, parallel_system, scalar_l1_lower_bound, trivial_bound,
-                              upper_bound)
-from mtcontrol.lti import balanced_realization, hinf_norm
+from mtcontrol.bounds import (
+    RHO_STAR,
+    _l1_terms,
+    impulse_lower_bound,
+    impulse_peak_error,
+    l1_error,
+    parallel_system,
+    scalar_l1_lower_bound,
+    trivial_bound,
+    upper_bound,
+)
 from mtcontrol.cli import main
+from mtcontrol.lti import balanced_realization, hinf_norm
 from mtcontrol.objective import cost_and_gradient
 from mtcontrol.targets import as_targets, h2_norm_squared
 
@@ -39,7 +48,8 @@ def assert_same_transfer_function(system, bal):
     # singular value of at most sqrt(n eps ||P|| ||Q||); the error is at most twice their sum.
     P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
     Q = scipy.linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
-    unresolved = math.sqrt(n_ext * np.finfo(float).eps * np.linalg.norm(P, 2) * np.linalg.norm(Q, 2))
+    unresolved = math.sqrt(n_ext * np.finfo(float).eps * np.linalg.norm(P, 2)
+                           * np.linalg.norm(Q, 2))
     # Rounding grows with the eigenvector condition number of the (random) realization.
     kappa = np.linalg.cond(np.linalg.eig(A)[1])
     for s in (0.0, 0.3j, 2.0j, 1.0 + 5.0j):
@@ -74,6 +84,13 @@ def test_balanced_realization_is_balanced_and_equivalent(seed, M, n, m, p):
 
 @few
 @given(seeds, st.integers(1, 4))
+# The seeds named in the comment below, with the M at which each one's tiny or
+# unresolvable Hankel singular values sit near the thresholds.
+@example(seed=252, M=2)
+@example(seed=252, M=4)
+@example(seed=599, M=4)
+@example(seed=1851, M=4)
+@example(seed=2850, M=4)
 def test_a_repeated_target_adds_no_state_to_the_minimal_realization(seed, M):
     ts = as_targets(random_targets(M, 2, seed=seed))
     k = seed % M
@@ -308,7 +325,8 @@ def test_J2_of_any_controller_is_above_theorem4(seed, M, N, m):
 def test_peak_error_rejects_mismatched_input():
     targets = random_targets(2, seed=0)
     with pytest.raises(ValueError, match="D must have shape"):
-        impulse_peak_error(np.eye(2), np.ones((2, 1)), np.ones((1, 2)), np.full((3, 2), .5), targets)
+        impulse_peak_error(np.eye(2), np.ones((2, 1)), np.ones((1, 2)), np.full((3, 2), .5),
+                           targets)
     with pytest.raises(ValueError, match="all needed"):
         impulse_peak_error(np.eye(2))
 
@@ -324,13 +342,17 @@ def scalar(a, r):
 @settings(max_examples=30, deadline=None)
 @given(rate, pos, rate, st.floats(-20.0, 20.0))
 @example(a=1.0, ri=2.0, x=2.0, r=5e-324)  # r / ri underflows to 0: no crossing
+@example(a=1.515625, ri=1.0, x=1.5, r=6.499855473682415e-274)  # a crossing at t = 4e4
 def test_l1_error_matches_quadrature_split_at_the_crossing(a, ri, x, r):
     a, x = -a, -x
     f = lambda t: abs(ri * math.exp(a * t) - r * math.exp(x * t))  # noqa: E731
     points = []
     if r / ri > 0 and a != x and 0 < math.log(r / ri) / (a - x) < math.inf:
         points = [math.log(r / ri) / (a - x)]
-    edges = [0.0] + points + [math.inf]
+    # Also split where each exponential has decayed (e^-40): a crossing far out otherwise
+    # leaves quad one long interval whose mass sits near 0, which it misses.
+    points += [40.0 / abs(a), 40.0 / abs(x)]
+    edges = [0.0] + sorted(set(points)) + [math.inf]
     numeric = sum(quad(f, lo, hi, epsabs=1e-13, epsrel=1e-12, limit=200)[0]
                   for lo, hi in zip(edges[:-1], edges[1:]))
     assert l1_error(scalar([a], [ri]), r, [x]) == pytest.approx(numeric, rel=1e-8, abs=1e-12)
@@ -399,6 +421,7 @@ def test_theorem5_for_two_targets_is_the_brute_force_minimum(a, r):
 
 @settings(max_examples=8, deadline=None)
 @given(st.lists(st.tuples(rates, gains), min_size=3, max_size=5))
+@example(pairs=[(-1.0, 1.0), (-1.0, 1.0), (-math.e, 1 + 1.2e-7)])  # the comment's case
 def test_theorem5_never_exceeds_the_brute_force_minimum(pairs):
     a, r = [p[0] for p in pairs], [p[1] for p in pairs]
     bound = scalar_l1_lower_bound(scalar(a, r))
@@ -427,7 +450,8 @@ def test_theorem5_by_hand_and_pair_indices():
 
 def test_theorem5_rejects_targets_outside_its_class():
     with pytest.raises(ValueError, match="target 1: Theorem 5 needs first-order SISO"):
-        scalar_l1_lower_bound([([[-1.0]], [[1.0]], [[1.0]]), (-np.eye(2), np.ones((2, 1)), np.ones((1, 2)))])
+        scalar_l1_lower_bound([([[-1.0]], [[1.0]], [[1.0]]),
+                               (-np.eye(2), np.ones((2, 1)), np.ones((1, 2)))])
     with pytest.raises(ValueError, match=r"target 0: r = b c = -2 is not positive"):
         scalar_l1_lower_bound([([[-1.0]], [[1.0]], [[-2.0]])])
     with pytest.raises(ValueError, match="target 0 is not stable"):

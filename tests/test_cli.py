@@ -1,10 +1,12 @@
 import json
+import subprocess
+import sys
 
 import pytest
 
 from mtcontrol.cli import COMMANDS, main
-from mtcontrol.results import FitResult
 from mtcontrol.io import load_targets, save_targets
+from mtcontrol.results import FitResult
 from mtcontrol.targets import random_targets
 
 
@@ -63,3 +65,30 @@ def test_every_command_has_a_help_text(command, capsys):
     text = capsys.readouterr().out
     assert text.startswith("usage: mtcontrol " + command)
     assert len(text.splitlines()) > 5
+
+
+@pytest.mark.slow
+def test_help_exits_0_in_a_real_process():
+    # `python -m mtcontrol` as a user runs it: the entry point, argparse and every
+    # subcommand's module import.  The processes run side by side.
+    argvs = [["--help"]] + [[command, "--help"] for command in COMMANDS]
+    procs = [subprocess.Popen([sys.executable, "-m", "mtcontrol", *argv], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for argv in argvs]
+    for argv, proc in zip(argvs, procs):
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, (argv, err)
+        assert out.startswith("usage: mtcontrol"), (argv, out[:200])
+
+
+def test_the_package_loads_without_fcntl():
+    # fcntl is POSIX only, so mtcontrol must not need it at import time.  (It is in
+    # sys.modules after `import mtcontrol` on Linux all the same: the standard library's
+    # subprocess imports it, and scipy, control and matplotlib import subprocess.  So
+    # this blocks it, as on a platform without it, and imports every entry point.)
+    code = ("import sys; sys.modules['fcntl'] = None\n"
+            "import mtcontrol, mtcontrol.cli, mtcontrol.cli.reproduce, mtcontrol.sweep\n"
+            "assert sys.modules['fcntl'] is None\n"
+            "print('ok')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr

@@ -4,21 +4,22 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mtcontrol import fit
 from mtcontrol.activation import logit
 from mtcontrol.closed_loop_fit import fit_closed_loop
 from mtcontrol.closed_loop_objective import ClosedLoopObjective
+from mtcontrol.controller import NeuralController
 from mtcontrol.loops import feedback_loop, loop_errors, loops, neural_loop
 from mtcontrol.lti import impulse_response, spectral_abscissa
 from mtcontrol.lti import kron_sum as _kron_sum
 from mtcontrol.lti import solve_kron as _solve_kron
-from mtcontrol.simulation import nonlinear_impulse_response, simulate_switching
-from mtcontrol.controller import NeuralController
-from mtcontrol.results import FitResult
-from mtcontrol.starts import random_starts
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
+from mtcontrol.results import STATUS_MESSAGES, FitResult
+from mtcontrol.simulation import nonlinear_impulse_response, simulate_switching
+from mtcontrol.starts import random_starts
 from mtcontrol.targets import random_targets
 
 PLANTS = benchmark_plants()
@@ -268,6 +269,39 @@ def test_objective_bad_input():
 
 # -- the closed-loop fit ---------------------------------------------------------------
 
+def assert_status_contract(result):
+    """The scipy-like contract of a result: status 0 iff success, and the message is
+    the status's sentence (status 1 prefixed with the iteration count)."""
+    assert result.success == (result.status == 0)
+    if result.status == 0:
+        assert result.message == STATUS_MESSAGES[0]
+    elif result.status == 1:
+        assert result.message.startswith(f"not converged after {result.nit} iterations")
+    else:
+        assert result.status == 2 and result.message.startswith(STATUS_MESSAGES[2])
+
+
+def assert_closed_loop_info_is_the_loops(result, plants):
+    """Recompute the closed-loop figures of ``result.info`` with python-control alone:
+    the loops as ``control.feedback(plant, controller, +1)``, their poles by eigvals and
+    the squared H2 distance by ``control.system_norm``; the cost is the weighted sum."""
+    info = result.info
+    alphas, errors = [], []
+    for P, t, lin in zip(plants, result.targets, result.linearized()):
+        desired = control.feedback(P, control.ss(t.A, t.B, t.C, 0), sign=1)
+        neural = control.feedback(P, lin, sign=1)
+        alphas.append(np.linalg.eigvals(neural.A).real.max())
+        errors.append(control.system_norm(desired - neural, 2) ** 2 if alphas[-1] < 0
+                      else np.inf)
+    np.testing.assert_allclose(info["closed_loop_abscissa"], alphas, rtol=1e-8, atol=1e-10)
+    assert info["closed_loop_stable"] == (max(alphas) < 0)
+    if info["closed_loop_stable"]:
+        np.testing.assert_allclose(info["closed_loop_errors"], errors, rtol=1e-6,
+                                   atol=1e-12 * max(errors))
+        assert info["closed_loop_cost"] == pytest.approx(
+            float(np.dot(info["closed_loop_weights"], errors)), rel=1e-6)
+
+
 def test_fit_from_a_stabilizing_start_keeps_every_loop_stable():
     targets = [CONTROLLERS["pendulum"], CONTROLLERS["pendulum_friction"]]
     plants = [PLANTS["pendulum"], PLANTS["pendulum_friction"]]
@@ -284,8 +318,10 @@ def test_fit_from_a_stabilizing_start_keeps_every_loop_stable():
     assert max(info["closed_loop_abscissa"]) < 0
     assert all(spectral_abscissa(lin) < 0 for lin in loops(result, plants, desired=False))
     assert np.max(np.abs(result.pre_activation)) < z_max
+    # BFGS only accepts steps that lower the closed-loop cost: never above the start's.
     assert info["closed_loop_cost"] <= start + 1e-12
-    assert result.success or "not converged" in result.message
+    assert_status_contract(result)
+    assert_closed_loop_info_is_the_loops(result, plants)
 
 
 def test_fit_closed_loop_bounds_pre_activations_and_is_deterministic():
@@ -296,10 +332,15 @@ def test_fit_closed_loop_bounds_pre_activations_and_is_deterministic():
             for _ in range(2)]
     for r in runs:
         assert np.max(np.abs(r.pre_activation)) < 2.0
+        assert_status_contract(r)
+        assert_closed_loop_info_is_the_loops(r, plants)
         if r.info["closed_loop_stable"]:
-            assert max(r.info["closed_loop_abscissa"]) < 0 and r.success in (True, False)
+            # The kept run is the best of the stabilized, refined starts.
+            assert r.status in (0, 1) and r.info["stabilized_starts"] >= 1
+            assert r.info["closed_loop_cost"] == pytest.approx(min(r.info["start_costs"]),
+                                                               rel=1e-9)
         else:
-            assert not r.success and "NOT all" in r.message
+            assert r.status == 2 and "NOT all" in r.message
     np.testing.assert_array_equal(runs[0].controller.W, runs[1].controller.W)
 
 
@@ -320,3 +361,5 @@ def test_continuation_brings_an_unstable_start_into_the_stable_set():
                              init={"W": W, "B": B, "C": C, "pre_activation": z})
     assert result.info["closed_loop_stable"] and result.info["stabilized_starts"] == 1
     assert max(loop_errors(result, plants)["abscissa"]) < 0
+    assert_status_contract(result)
+    assert_closed_loop_info_is_the_loops(result, plants)

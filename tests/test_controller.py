@@ -1,13 +1,14 @@
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import brentq
 
+from conftest import stable_W
 from mtcontrol.activation import sigmoid, softplus
 from mtcontrol.controller import NeuralController
 from mtcontrol.exceptions import EquilibriumError
-
-from conftest import stable_W
 
 
 @settings(max_examples=60, deadline=None)
@@ -44,11 +45,43 @@ def test_equilibrium_fallback_and_failure():
     ctrl = NeuralController([[2.0]], [[1.0]], [[1.0]])
     with pytest.raises(EquilibriumError, match="no equilibrium"):
         ctrl.equilibrium(np.array([0.0]))
-    # With d very negative two equilibria exist; the one found is a true fixed point.
+    # With d very negative two equilibria exist; from the default guess Phi(d) plain
+    # Newton finds the lower one.
     info = ctrl.equilibrium_info(np.array([-5.0]))
     x = info.x
     assert abs(x[0] - softplus(2 * x[0] - 5.0)) < 1e-10
-    assert info.method in ("newton", "damped-iteration")
+    assert info.method == "newton" and info.converged
+
+
+def test_equilibrium_falls_back_to_damped_iteration_at_a_singular_jacobian():
+    # x = softplus(2x - 5): at x0 = 2.5 the pre-activation is 0, phi_d = 1/2, so the
+    # Newton Jacobian 1 - 2 sigmoid(0) is exactly 0 and plain Newton cannot take a step.
+    # The damped iteration x <- (x + Phi(2x - 5)) / 2 contracts onto the lower fixed
+    # point (slope 2 sigmoid(2x - 5) << 1 there), which Newton then polishes.
+    ctrl = NeuralController([[2.0]], [[1.0]], [[1.0]])
+    info = ctrl.equilibrium_info(np.array([-5.0]), x0=np.array([2.5]))
+    assert info.method == "damped-iteration" and not info.converged
+    x = info.x[0]
+    assert abs(x - softplus(2 * x - 5.0)) < 1e-12
+    lower = brentq(lambda v: v - softplus(2 * v - 5.0), 0.0, 2.5, xtol=1e-15)
+    assert x == pytest.approx(lower, rel=1e-10)
+    assert info.residual == pytest.approx(abs(x - softplus(2 * x - 5.0)), abs=1e-15)
+
+
+def test_equilibrium_falls_back_to_damped_iteration_when_backtracking_stalls():
+    # Found by a random search: from this far-away x0, Newton's backtracking on |F| ends
+    # at (-1.68, 1.99), a point where no step along the Newton direction lowers |F|
+    # (a local minimum of |F| that is not a root).  The fallback must still return a
+    # fixed point x = Phi(W x + d) -- here the one plain Newton finds from Phi(d).
+    W = np.array([[-1.104, -2.537], [-3.067, -1.361]])
+    d = np.array([3.159, -0.415])
+    ctrl = NeuralController(W, np.ones((2, 1)), np.ones((1, 2)))
+    info = ctrl.equilibrium_info(d, x0=np.array([-10.379, -6.095]))
+    assert info.method == "damped-iteration" and not info.converged
+    assert np.max(np.abs(info.x - softplus(W @ info.x + d))) < 1e-12 * (1 + np.max(info.x))
+    from_default = ctrl.equilibrium_info(d)
+    assert from_default.method == "newton" and from_default.converged
+    np.testing.assert_allclose(info.x, from_default.x, rtol=1e-10, atol=1e-13)
 
 
 def test_linearize_matches_python_control_numerical_linearization(rng):
@@ -74,7 +107,8 @@ def test_linearize_matches_python_control_numerical_linearization(rng):
 
 def test_nonlinear_system_simulates_in_python_control(rng):
     N = 3
-    ctrl = NeuralController(stable_W(rng, N), rng.standard_normal((N, 1)), rng.standard_normal((1, N)))
+    ctrl = NeuralController(stable_W(rng, N), rng.standard_normal((N, 1)),
+                            rng.standard_normal((1, N)))
     d, x_eq = ctrl.bias_for(np.full(N, 0.5))
     sys = ctrl.to_nlsys(d, x_eq)
     t = np.linspace(0, 5, 201)

@@ -1,25 +1,42 @@
-"""``mtcontrol demo`` end to end, on small budgets."""
+"""``mtcontrol demo`` end to end, at its default budget and seed (one run, shared)."""
 
 import json
 
+import control
 import numpy as np
 import pytest
 
 from mtcontrol.cli import main
 from mtcontrol.cli.demo import report
 from mtcontrol.demo import run_demo
+from mtcontrol.plants import PLANT_NAMES, benchmark_plants
 from mtcontrol.results import FitResult
-from mtcontrol.plants import PLANT_NAMES
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
+    """One run of the demo at its default budget and seed (about 15-25 s), shared by
+    every test of this module that needs it."""
     out = tmp_path_factory.mktemp("demo")
-    summary = run_demo(out, order=3, seed=1, restarts=2, maxiter=30, open_loop_maxiter=60,
-                       horizon=4.0, max_extra_order=0)
-    return out, summary
+    return out, run_demo(out)
 
 
+@pytest.mark.slow
+def test_default_demo_stabilizes_every_loop_at_order_3(demo):
+    # The closed-loop fit's claim (mtcontrol.closed_loop_fit): at the default budget and
+    # seed one N = 3 controller keeps all four Fig. 2 loops stable -- every pole of
+    # every linearized neural loop in the open left half-plane -- and each loop within
+    # 5 % of its desired loop in squared H2 distance.
+    _, summary = demo
+    closed = summary["closed_loop_fit"]
+    assert closed["stable"] is True
+    assert summary["order_used"] == 3 and summary["attempts"][0]["N"] == 3
+    for r in closed["rows"]:
+        assert r["abscissa"] < 0, r["plant"]
+        assert r["loop_relative_error"] < 0.05, r["plant"]
+
+
+@pytest.mark.slow
 def test_demo_writes_every_file(demo):
     out, summary = demo
     for name in ("impulse.png", "impulse_paper.png", "switching.png", "result.json",
@@ -34,15 +51,32 @@ def test_demo_writes_every_file(demo):
     assert saved["order_used"] == summary["order_used"]
 
 
+@pytest.mark.slow
 def test_demo_rows_are_consistent(demo):
     out, summary = demo
     result = FitResult.load(out / "result.json")
-    for fit_key in ("closed_loop_fit", "paper_fit"):
+    plants = benchmark_plants()
+    T = np.linspace(0.0, summary["horizon"], int(round(100 * summary["horizon"])) + 1)
+    for fit_key, file in (("closed_loop_fit", "result.json"), ("paper_fit", "result_paper.json")):
         rows = summary[fit_key]["rows"]
+        saved = FitResult.load(out / file)
         assert [r["plant"] for r in rows] == list(PLANT_NAMES)
-        for r in rows:
-            assert r["stable"] == (r["abscissa"] < 0)
-            assert r["peak_diff"] >= 0 and r["impulse_size"] > 0
+        for r, t, lin in zip(rows, saved.targets, saved.linearized()):
+            # Rebuild both loops with python-control: the neural loop's largest pole
+            # real part decides stability, and the impulse responses' peak difference
+            # is the table's peak_diff.
+            P = plants[r["plant"]]
+            desired = control.feedback(P, control.ss(t.A, t.B, t.C, 0), sign=1)
+            neural = control.feedback(P, lin, sign=1)
+            alpha = np.linalg.eigvals(neural.A).real.max()
+            assert r["abscissa"] == pytest.approx(alpha, rel=1e-8, abs=1e-10)
+            assert r["stable"] == (alpha < 0)
+            y_d = np.ravel(control.impulse_response(desired, T).outputs)
+            y_l = np.ravel(control.impulse_response(neural, T).outputs)
+            assert r["peak_desired"] == pytest.approx(np.max(np.abs(y_d)), rel=1e-6)
+            assert r["peak_diff"] == pytest.approx(np.max(np.abs(y_d - y_l)), rel=1e-5,
+                                                   abs=1e-8 * r["peak_desired"])
+            assert r["impulse_size"] > 0
             if r["stable"]:
                 assert np.isfinite(r["loop_relative_error"])
             else:
@@ -53,6 +87,7 @@ def test_demo_rows_are_consistent(demo):
     np.testing.assert_allclose([r["h2_error"] for r in rows], result.task_costs)
 
 
+@pytest.mark.slow
 def test_demo_report_says_when_a_loop_is_unstable(demo):
     _, summary = demo
     text = report(summary)

@@ -4,13 +4,25 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mtcontrol.cli import main
+from mtcontrol.experiments import (
+    FIGURES,
+    PAPER,
+    PROTOCOLS,
+    box_stats,
+    box_summary,
+    expand_figures,
+    figure_tasks,
+    fit_seed,
+    mean_summary,
+    protocol_tasks,
+    rows_for,
+    set_seed,
+)
 from mtcontrol.fitting import DEFAULT_METHOD
-from mtcontrol.experiments import (FIGURES, PAPER, PROTOCOLS, box_stats, box_summary,
-                                   expand_figures, figure_tasks, fit_seed, mean_summary,
-                                   protocol_tasks, rows_for, set_seed)
 from mtcontrol.targets import random_targets
 
 

@@ -1,20 +1,28 @@
 """The batched objective, the trust-region optimizer and the default multistart fit."""
 
+import control
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import mtcontrol.multitask_objective as objective_module
-from mtcontrol.bounds import upper_bound
 from mtcontrol import fit
 from mtcontrol.activation import sigmoid
+from mtcontrol.bounds import upper_bound
 from mtcontrol.multitask_objective import MultiTaskObjective, _consistent
 from mtcontrol.objective import cost_and_gradient, evaluate_cost
-from mtcontrol.optimize import (EARLY_HALVING_CUTS, HALVING_CUTS, SinhCoordinates,
-                                _subproblem_steps, _trust_region_step_cholesky,
-                                _trust_region_steps, batch_trust_region, fd_hessian,
-                                halving_schedule)
+from mtcontrol.optimize import (
+    EARLY_HALVING_CUTS,
+    HALVING_CUTS,
+    SinhCoordinates,
+    _subproblem_steps,
+    _trust_region_step_cholesky,
+    _trust_region_steps,
+    batch_trust_region,
+    fd_hessian,
+    halving_schedule,
+)
 from mtcontrol.starts import default_budget, random_starts, structured_starts
 from mtcontrol.targets import random_targets
 
@@ -167,7 +175,8 @@ def test_cholesky_trust_region_step_is_nearly_optimal(seed, P, radius, convex):
     assert s == 0 or abs(norm - radius) <= 1e-2 * radius
     np.testing.assert_allclose(pred, -(g @ p + 0.5 * p @ H @ p), rtol=1e-9, atol=1e-12)
     ev, Q = np.linalg.eigh(H[None])
-    exact = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]), np.array([radius]))[1][0]
+    exact = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]),
+                                np.array([radius]))[1][0]
     assert pred >= (1 - 1e-2) ** 2 * exact - 1e-9 * (1 + abs(exact))
 
 
@@ -296,7 +305,15 @@ def test_multistart_fit_beats_its_starts_and_keeps_the_contract(small_fit):
     obj = MultiTaskObjective(targets, 3)
     construction = obj.evaluate(structured_starts(obj))[0][0]
     assert res.cost <= construction
-    assert res.cost <= min(res.info["restart_costs"]) + 1e-15
+    # The kept start is the best one, and the cost recomputed at the returned theta
+    # (after the arcsinh coordinates' round trip) is the optimizer's own.
+    assert res.cost == pytest.approx(min(res.info["restart_costs"]), rel=1e-9)
+    # Each task cost is ||Sigma_i^D - Sigma_i^L||_H2^2, by python-control's H2 norm of
+    # the error system; unit weights make the cost their sum.
+    for t, lin, tc in zip(res.targets, res.linearized(), res.task_costs):
+        err = control.ss(t.A, t.B, t.C, 0) - lin
+        assert tc == pytest.approx(control.system_norm(err, 2) ** 2, rel=1e-7)
+    assert res.cost == pytest.approx(float(np.sum(res.task_costs)), rel=1e-12)
     assert np.all(np.abs(res.pre_activation) < res.z_max)
     for lin in res.linearized():
         assert np.linalg.eigvals(lin.A).real.max() < 0

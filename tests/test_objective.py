@@ -1,15 +1,15 @@
 import control
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
 
+from conftest import stable_W
 from mtcontrol.activation import sigmoid
 from mtcontrol.exceptions import NotHurwitzError
 from mtcontrol.multitask_objective import MultiTaskObjective, _eig_with_inverse
 from mtcontrol.objective import cost_and_gradient, evaluate_cost, task_costs
 from mtcontrol.targets import random_targets
-
-from conftest import stable_W
 
 
 def mixed_mimo_targets(seed=3):
@@ -83,6 +83,7 @@ def test_fitting_coordinates_gradient_matches_central_differences(rng, z_max):
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), N=st.integers(1, 6), M=st.integers(1, 5))
+@example(seed=939, N=3, M=2)  # the non-normal target of the comment: the assume drops it
 def test_batched_objective_equals_reference(seed, N, M):
     rng = np.random.default_rng(seed)
     targets = random_targets(M, 2, seed=seed)

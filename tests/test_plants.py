@@ -4,8 +4,13 @@ import control
 import numpy as np
 import pytest
 
-from mtcontrol.plants import (PARAMETERS, PLANT_NAMES, benchmark_controllers,
-                              benchmark_plants, lqg_controller)
+from mtcontrol.plants import (
+    PARAMETERS,
+    PLANT_NAMES,
+    benchmark_controllers,
+    benchmark_plants,
+    lqg_controller,
+)
 
 # SPEC section 4: LQG controller poles.
 SPEC_POLES = {
@@ -25,7 +30,8 @@ def test_plant_matrices_match_spec():
         "aircraft": ([[0, 1], [0, 0]], [[0], [25 / 0.0475]]),
         "pendulum": ([[0, 1], [0.2 * g * 0.3 / J_t, 0]], [[0], [1 / J_t]]),
         "pendulum_friction": ([[0, 1], [0.2 * g * 0.3 / J_t, -0.01 / J_t]], [[0], [1 / J_t]]),
-        "bicycle": ([[0, 1], [8 * g / 8, 0]], [[4.8 * 2.5 / (1.2 * 8)], [8 * 2.5 ** 2 / (1.2 * 8)]]),
+        "bicycle": ([[0, 1], [8 * g / 8, 0]],
+                    [[4.8 * 2.5 / (1.2 * 8)], [8 * 2.5 ** 2 / (1.2 * 8)]]),
     }
     for name, (A, B) in expected.items():
         P = plants[name]

@@ -10,15 +10,16 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from mtcontrol.experiments import figure_tasks
 from mtcontrol import fit
 from mtcontrol.bounds import upper_bound
+from mtcontrol.experiments import figure_tasks
 from mtcontrol.fitting import DEFAULT_METHOD
-from mtcontrol.sweep import (ROW_FIELDS, ResultStore, Task, read_rows, row_key,
-                             rows_equal, run_sweep)
+from mtcontrol.sweep import ROW_FIELDS, ResultStore, Task, read_rows, row_key, rows_equal, run_sweep
 from mtcontrol.targets import as_targets, h2_norm_squared, random_targets
+
 
 def small_tasks(bound=True):
     # Cheap fits (few restarts and iterations): the sweep, not the fit, is under test.
@@ -58,6 +59,7 @@ def test_local_worker_processes_give_the_same_rows(serial_rows, tmp_path, worker
     assert all(rows_equal(a, b) for a, b in zip(rows, serial_rows))
 
 
+@pytest.mark.slow
 def test_a_dask_cluster_gives_the_same_rows(serial_rows, tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -239,6 +241,7 @@ def cli(out, *extra):
     return [sys.executable, "-m", "mtcontrol", *args]
 
 
+@pytest.mark.slow
 def test_a_sweep_killed_midway_resumes_to_the_rows_of_a_clean_run(tmp_path):
     tasks = figure_tasks(["fig3"], **CLI_TASKS)
     run_sweep(tasks, tmp_path / "clean", workers=0)
