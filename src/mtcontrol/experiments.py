@@ -1,6 +1,6 @@
 """The paper's random-target experiments (Figs. 3, 4 and 5) as sweeps of :class:`Task`.
 
-Protocols (SPEC section 5)
+Protocols (the paper's Section 5 and Figs. 3-5)
     ``fig3``: 17 sets of ``M = 5`` targets, ``N = 1..8``.
     ``fig4``: 100 sets of 10 targets; for each set the first ``M = 3..10``, ``N = 4``.
     ``fig5``: the fits of ``fig4`` (the same tasks, hence the same rows), each with the
@@ -78,7 +78,7 @@ PROTOCOLS = {
 #: The protocol whose rows each figure shows.
 FIGURES = {"fig3": "fig3", "fig4": "fig4", "fig5": "fig4"}
 
-#: The paper's numbers, read off the figures' sources (SPEC section 6).
+#: The paper's numbers, read off the figures' sources (the plotted data of Figs. 3-5).
 #: ``fig3``: ``N -> (median, 25th, 75th percentile)``; ``fig4``: ``M -> (...)``;
 #: ``fig5``: ``M -> (mean fitted cost, mean upper bound)``.
 PAPER = {

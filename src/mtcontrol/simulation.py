@@ -1,17 +1,8 @@
 """Simulations of the nonlinear neural controller in closed loop: impulse responses and
 task switching.
 
-Conventions (the paper's Fig. 2): a plant ``(A_p, B_p, C_p)`` and a controller
-``(A_K, B_K, C_K)`` are interconnected as::
-
-    x_p' = A_p x_p + B_p u,   y = C_p x_p,   u = C_K x_K + w,   x_K' = A_K x_K + B_K y,
-
-so the loop is ``A_cl = [[A_p, B_p C_K], [B_K C_p, A_K]]``, ``B_cl = [B_p; 0]``,
-``C_cl = [C_p, 0]``: an impulse enters the plant input through ``w`` and the plant
-output ``y`` is observed.  Used as a controller, the neural controller's command is its
-output relative to its equilibrium output, ``u = C x - C x_eq + w``; its linearization
-``(-I + D_i W, B, C)`` gives the *linearized neural loop* and the network itself the
-*nonlinear neural loop*.
+The loops follow the conventions of :mod:`mtcontrol.loops` (the paper's Fig. 2); the
+command of the neural controller is ``u = C x - C x_eq + w``.
 
 :func:`nonlinear_impulse_response` integrates one loop with the network itself,
 :func:`pre_activation_peak` says how far a unit impulse pushes the pre-activations, and

@@ -113,7 +113,7 @@ def _interval(lo, hi) -> str:
 
 
 def report(figure: str, rows) -> str:
-    """The printed table of a figure: our statistics beside the paper's (SPEC section 6)."""
+    """The printed table of a figure: our statistics beside the paper's printed ones."""
     if figure == "fig5":
         summary = mean_summary(rows)
         table = [[s["M"], s["sets"], s["cost"], s["bound"], f"{s['bound_above']}/{s['sets']}",
