@@ -137,7 +137,7 @@ def test_a_corrupt_line_in_the_middle_is_an_error(tmp_path):
 def test_conflicting_duplicate_rows_are_an_error(tmp_path):
     rows = run_sweep(small_tasks()[:1], tmp_path, workers=0)
     path = tmp_path / "results.jsonl"
-    changed = dict(rows[0], cost=rows[0]["cost"] * 2)
+    changed = dict(rows[0], nit=rows[0]["nit"] + 1)
     with open(path, "a") as fh:
         fh.write(json.dumps(changed) + "\n")
     with pytest.raises(ValueError, match="two different rows for the same task"):
@@ -157,8 +157,9 @@ def test_a_directory_in_use_is_refused(tmp_path):
 def fake_row(i, cost):
     task = Task("fake", i % 3, 1 + i // 3, 1, set_seed=i, seed=i, bound=False)
     row = {f: getattr(task, f) for f in ROW_FIELDS if hasattr(task, f) and f != "bound"}
-    row.update(cost=cost, bound=None, trivial_cost=1.0, task_costs=[cost], success=True,
-               nit=1, seconds=0.0)
+    # A valid row: one error per target, summing to the cost.
+    row.update(cost=cost, bound=None, trivial_cost=1.0,
+               task_costs=[cost / task.M] * task.M, success=True, nit=1, seconds=0.0)
     return row
 
 

@@ -20,7 +20,8 @@ import numpy as np
 
 from .exceptions import InvalidInputError
 
-__all__ = ["jsonable", "dumps", "as_float", "atomic_write_text", "read_json"]
+__all__ = ["jsonable", "dumps", "as_float", "atomic_write_text", "read_json",
+           "check_output_file", "check_output_dir"]
 
 _NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 
@@ -59,6 +60,64 @@ def as_float(value, field: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InvalidInputError(f"{field} must be a number, got {value!r}")
     return float(value)
+
+
+def _writable_directory(directory: Path, option: str) -> None:
+    """Raise unless a file can be created in ``directory`` (or, if it does not exist yet,
+    in its nearest existing ancestor, where the missing folders will be created).
+
+    The probe creates and removes a real temporary file: permission bits say nothing
+    for root, and nothing about read-only file systems.
+    """
+    existing = directory
+    while not existing.exists() and existing != existing.parent:
+        if existing.is_symlink():  # a dangling link where a folder should be
+            raise InvalidInputError(f"{option}: {existing} is a broken symbolic link")
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InvalidInputError(f"{option}: {existing} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".mtcontrol-probe.", dir=existing)
+    except OSError as exc:
+        raise InvalidInputError(f"{option}: cannot write in {existing} "
+                                f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_output_file(path, option: str = "output") -> Path:
+    """Check, before any work, that :func:`atomic_write_text` can write ``path``.
+
+    Returns the path a save will write (symbolic links resolved).  Raises
+    :class:`~mtcontrol.exceptions.InvalidInputError` naming ``option`` when the path
+    is a directory or another non-regular file (a FIFO, a device), a read-only file,
+    or lies under something that is not a writable directory.
+    """
+    if path is None or str(path) == "":
+        raise InvalidInputError(f"{option}: empty path")
+    real = Path(os.path.realpath(path))
+    if real.is_dir():
+        raise InvalidInputError(f"{option}: {path} is a directory; give a file name")
+    if real.exists():
+        if not real.is_file():
+            raise InvalidInputError(f"{option}: {path} exists and is not a regular file; "
+                                    "not replacing it")
+        if not real.stat().st_mode & 0o222 or not os.access(real, os.W_OK):
+            raise InvalidInputError(f"{option}: {path} is read-only; not replacing it")
+    _writable_directory(real.parent, option)
+    return real
+
+
+def check_output_dir(path, option: str = "output directory") -> Path:
+    """Check, before any work, that ``path`` is (or can be created as) a writable
+    directory; returns it.  Errors name ``option``."""
+    if path is None or str(path) == "":
+        raise InvalidInputError(f"{option}: empty path")
+    real = Path(os.path.realpath(path))
+    if real.exists() and not real.is_dir():
+        raise InvalidInputError(f"{option}: {path} exists and is not a directory")
+    _writable_directory(real, option)
+    return Path(path)
 
 
 def atomic_write_text(path, text: str) -> Path:

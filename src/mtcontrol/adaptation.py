@@ -161,7 +161,7 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
                                  prune=halving_schedule(len(x0), maxiter), callback=callback)
     best = int(np.argmin(run.cost))
     z = problem.objective.z_from_zeta(run.x[best])
-    error = float(run.cost[best])
+    error = max(float(run.cost[best]), 0.0)  # rounding below zero is clipped
     info["run_errors"] = run.cost.tolist()
     converged = bool(run.converged[best])
     status = 0 if converged else 1

@@ -9,7 +9,7 @@ Catching ``MtcontrolError`` catches exactly what this package raises.
 from __future__ import annotations
 
 __all__ = ["MtcontrolError", "InvalidInputError", "NotHurwitzError", "EquilibriumError",
-           "ConvergenceWarning"]
+           "TaskError", "ClusterError", "MissingDependencyError", "ConvergenceWarning"]
 
 
 class MtcontrolError(Exception):
@@ -26,6 +26,18 @@ class NotHurwitzError(MtcontrolError, ValueError):
 
 class EquilibriumError(MtcontrolError, RuntimeError):
     """No equilibrium ``x = Phi(W x + d)`` could be found."""
+
+
+class TaskError(MtcontrolError, RuntimeError):
+    """A task of a sweep failed (the message names the task and the cause)."""
+
+
+class ClusterError(MtcontrolError, RuntimeError):
+    """A Dask cluster cannot be reached, has no workers left, or lost its scheduler."""
+
+
+class MissingDependencyError(MtcontrolError, ImportError):
+    """An optional dependency (such as ``dask.distributed``) is not installed."""
 
 
 class ConvergenceWarning(UserWarning):

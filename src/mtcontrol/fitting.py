@@ -36,7 +36,8 @@ import time
 import numpy as np
 
 from ._defaults import Z_MAX
-from ._progress import progress_callback
+from ._memory import check_fit_memory
+from ._progress import progress_callback, status
 from ._validation import check_choice, check_positive_int, check_seed
 from .activation import logit, sigmoid
 from .closed_loop_fit import fit_closed_loop
@@ -51,6 +52,7 @@ from .optimize import (
 )
 from .results import FitResult
 from .starts import default_budget, halving_cuts, initial_point, random_starts, structured_starts
+from .targets import as_targets
 
 __all__ = ["fit", "METHODS", "DEFAULT_METHOD", "PaperCoordinates"]
 
@@ -102,7 +104,8 @@ class PaperCoordinates:
 
 
 def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=None,
-        weights=None, z_max=Z_MAX, init=None, plants=None, progress=False) -> FitResult:
+        weights=None, z_max=Z_MAX, init=None, plants=None, progress=False,
+        max_memory="auto") -> FitResult:
     """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
 
     Parameters
@@ -140,8 +143,12 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     plants : sequence of control.StateSpace, optional
         One plant per target: fit the closed loops instead of the controllers
         (:func:`mtcontrol.fit_closed_loop`).
-    progress : bool
-        Show a tqdm progress bar over iterations.
+    progress : bool or None
+        Show a tqdm progress bar over iterations (``None``: only on a terminal).
+    max_memory : "auto", float or None
+        Refuse, before any work, a fit whose estimated memory
+        (:func:`mtcontrol._memory.fit_memory_estimate`) exceeds this many bytes;
+        ``"auto"`` is the memory available now, ``None`` skips the check.
 
     Returns
     -------
@@ -167,14 +174,19 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter or 2000,
                                restarts=restarts or 8, weights=weights, z_max=z_max,
                                init=init, progress=progress)
-    objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
+    targets = as_targets(targets)
     if method == "multistart":
-        budget = default_budget(objective.M, N)
+        budget = default_budget(len(targets), N)
         restarts = restarts or budget[0]
         maxiter = maxiter or budget[1]
     else:
         restarts = restarts or 8
         maxiter = maxiter or (2000 if method == "bfgs" else 20000)
+    check_fit_memory([t.n for t in targets], N, targets[0].m, targets[0].p,
+                     restarts + (0 if init is None else len(init) if isinstance(
+                         init, (list, tuple)) else 1), method, max_memory)
+    status(progress, f"fit: preparing {len(targets)} targets and {restarts} starts (N = {N})")
+    objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
     rng = np.random.default_rng(seed)
     if method == "multistart":
         # Starts with self-inhibition (fast neurons) and spread gains reach the deep

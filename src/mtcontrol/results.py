@@ -22,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ._serialize import as_float, atomic_write_text, dumps, jsonable, read_json
+from ._result_checks import adapt_fields, check_adapt_result, check_fit_result, fit_fields
+from ._serialize import atomic_write_text, dumps, jsonable, read_json
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
-from .targets import Target, as_target, as_targets, to_statespace
+from .targets import Target, to_statespace
 
 __all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_MESSAGES"]
 
@@ -86,32 +87,25 @@ class _Persistent:
     @classmethod
     def _check_header(cls, data) -> None:
         if not isinstance(data, dict) or data.get("format") != cls.FORMAT:
-            found = data.get("format") if isinstance(data, dict) else type(data).__name__
-            raise InvalidInputError(f"not an {cls.FORMAT} (format is {found!r})")
+            if isinstance(data, dict):
+                raise InvalidInputError(f"not an {cls.FORMAT} (format is "
+                                        f"{data.get('format')!r})")
+            hint = " (a targets file?)" if isinstance(data, list) else ""
+            raise InvalidInputError(f"not an {cls.FORMAT} but a JSON "
+                                    f"{type(data).__name__}{hint}")
         if data.get("version") != FORMAT_VERSION:
             raise InvalidInputError(f"unsupported {cls.FORMAT} version {data.get('version')!r} "
                                     f"(this mtcontrol reads version {FORMAT_VERSION})")
 
     @classmethod
     def load(cls, path):
-        """Read a result written by :meth:`save`; errors name the file and the field."""
+        """Read a result written by :meth:`save`; errors name the file and the field
+        (see :meth:`from_dict` for what is checked)."""
         data = read_json(path, cls.FORMAT.split(".")[-1])
         try:
             return cls.from_dict(data)
-        except (KeyError, TypeError, ValueError) as exc:
-            what = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
-            raise InvalidInputError(f"{path}: {what}") from None
-
-
-def _z_max_from_json(value) -> float:
-    # Version-1 files of mtcontrol 0.1.0 wrote null for "no bound".
-    return math.inf if value is None else as_float(value, "z_max")
-
-
-def _status(data) -> int:
-    if "status" in data:
-        return int(data["status"])
-    return 0 if data["success"] else 1
+        except ValueError as exc:
+            raise InvalidInputError(f"{path}: {exc}") from None
 
 
 @dataclass
@@ -123,7 +117,7 @@ class FitResult(TaskViews, _Persistent):
     cost : float
         Weighted multi-task cost ``sum_i w_i ||Sigma_i^D - Sigma_i^L||^2``.
     task_costs : (M,) ndarray
-        Unweighted per-task H2 errors.
+        Unweighted per-task H2 errors (rounding below zero is clipped at 0).
     controller : NeuralController
         The fitted ``W``, ``B``, ``C``.
     pre_activation : (M, N) ndarray
@@ -185,7 +179,12 @@ class FitResult(TaskViews, _Persistent):
                        start_time, info=None) -> FitResult:
         """The result at the parameter vector ``theta`` of a
         :class:`~mtcontrol.multitask_objective.MultiTaskObjective`."""
-        cost, _, task = objective.evaluate_tasks(theta)
+        _, _, task = objective.evaluate_tasks(theta)
+        # Rounding can leave an H2 error a few ulps below zero (-3e-12 for a target the
+        # controller matches): reported errors are clipped at 0, and the cost is the
+        # weighted sum of the clipped errors.
+        task = np.maximum(task, 0.0)
+        cost = float(objective.weights @ task)
         W, B, C, z = objective.unpack(theta)
         status = 0 if converged else 1
         message = STATUS_MESSAGES[status]
@@ -228,21 +227,18 @@ class FitResult(TaskViews, _Persistent):
 
     @classmethod
     def from_dict(cls, data: dict) -> FitResult:
-        """The inverse of :meth:`to_dict`."""
+        """The inverse of :meth:`to_dict`, trusting nothing.
+
+        Every field is checked for presence, type and shape, then for consistency: every
+        linearization must be Hurwitz and ``cost`` and ``task_costs`` must be what the
+        stored controller gives (recomputed); errors name the field.
+        """
         cls._check_header(data)
-        return cls(
-            cost=as_float(data["cost"], "cost"),
-            task_costs=np.array([as_float(c, "task_costs") for c in data["task_costs"]]),
-            controller=NeuralController(data["W"], data["B"], data["C"]),
-            pre_activation=np.array(data["pre_activation"], dtype=float),
-            targets=as_targets([(t["A"], t["B"], t["C"]) for t in data["targets"]]),
-            weights=np.array(data["weights"], dtype=float),
-            z_max=_z_max_from_json(data.get("z_max")),
-            method=data["method"], seed=data.get("seed"), success=bool(data["success"]),
-            status=_status(data), message=data["message"], nit=int(data["nit"]),
-            seconds=float(data["seconds"]), history=list(data.get("history", [])),
-            info=dict(data.get("info", {})),
-        )
+        fields = fit_fields(data)
+        result = cls(controller=NeuralController(fields.pop("W"), fields.pop("B"),
+                                                 fields.pop("C")), **fields)
+        check_fit_result(result)
+        return result
 
 
 @dataclass
@@ -321,18 +317,12 @@ class AdaptResult(TaskViews, _Persistent):
 
     @classmethod
     def from_dict(cls, data: dict) -> AdaptResult:
-        """The inverse of :meth:`to_dict`."""
+        """The inverse of :meth:`to_dict`, trusting nothing: fields are checked as in
+        :meth:`FitResult.from_dict` and ``h2_error`` and ``trivial`` are recomputed."""
         cls._check_header(data)
-        t = data["target"]
-        return cls(
-            controller=NeuralController(data["W"], data["B"], data["C"]),
-            target=as_target((t["A"], t["B"], t["C"]), "target"),
-            pre_activation=np.array([as_float(v, "pre_activation")
-                                     for v in data["pre_activation"]]),
-            h2_error=as_float(data["h2_error"], "h2_error"),
-            trivial=as_float(data["trivial"], "trivial"),
-            z_max=_z_max_from_json(data.get("z_max")), success=bool(data["success"]),
-            status=_status(data), message=data["message"], nit=int(data["nit"]),
-            seconds=float(data["seconds"]), info=dict(data.get("info", {})),
-        )
+        fields = adapt_fields(data)
+        result = cls(controller=NeuralController(fields.pop("W"), fields.pop("B"),
+                                                 fields.pop("C")), **fields)
+        check_adapt_result(result)
+        return result
 

@@ -57,10 +57,14 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+from ._dask import DASK_TIMEOUT, connect, wait_for_results
+from ._processes import watch_driver
+from ._progress import show_progress
+from ._rows import row_problem
 from ._serialize import atomic_write_text, jsonable
 from ._validation import check_positive_int
 from .bounds import upper_bound
-from .exceptions import InvalidInputError
+from .exceptions import ClusterError, InvalidInputError, TaskError
 from .fitting import DEFAULT_METHOD, METHODS, fit
 from .targets import as_targets, h2_norm_squared, random_targets
 
@@ -248,6 +252,13 @@ class ResultStore:
         self._fd = None
 
     def __enter__(self) -> ResultStore:
+        if self.path.exists() and not self.path.stat().st_mode & 0o222:
+            # Checked by the mode bits as well: root may write any file, but a file
+            # its owner made read-only is not one a sweep should modify.
+            raise InvalidInputError(f"{self.path} is read-only: the sweep cannot append "
+                                    "its rows (make it writable or use another --out)")
+        self._created_dir = not self.directory.exists()
+        self._created_file = not self.path.exists()
         self.directory.mkdir(parents=True, exist_ok=True)
         import fcntl  # POSIX only: imported here so that the package loads everywhere
         self._lock = open(self.directory / LOCK_NAME, "a")
@@ -271,8 +282,21 @@ class ResultStore:
             os.close(self._fd)
             self._fd = None
         if self._lock is not None:
+            self._remove_if_unused()
             self._lock.close()  # releases the flock
             self._lock = None
+
+    def _remove_if_unused(self):
+        # Nothing ran (a failed first fit, an unreachable cluster): leave no empty
+        # results.jsonl, lock file or directory of our own making behind.
+        if self.rows or not self._created_file:
+            return
+        with contextlib.suppress(OSError):
+            if self.path.stat().st_size == 0:
+                self.path.unlink()
+                if self._created_dir:
+                    (self.directory / LOCK_NAME).unlink()
+                    self.directory.rmdir()
 
     def _load(self):
         data = self.path.read_bytes() if self.path.exists() else b""
@@ -283,13 +307,19 @@ class ResultStore:
             self._add(row, number)
 
     def _cut(self, offset, size, rows, why):
+        try:
+            with open(self.path, "r+b") as fh:
+                fh.truncate(offset)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            raise InvalidInputError(f"{self.path}: line {len(rows) + 1} {why} (left by an "
+                                    f"interrupted sweep) but it cannot be removed: "
+                                    f"{exc.strerror or exc}") from None
+        # Said only once the bytes are really gone.
         warnings.warn(f"{self.path}: line {len(rows) + 1} {why} (left by an interrupted "
                       f"sweep); removed {size - offset} bytes, its fit will be run again",
                       RuntimeWarning, stacklevel=4)
-        with open(self.path, "r+b") as fh:
-            fh.truncate(offset)
-            fh.flush()
-            os.fsync(fh.fileno())
         self.repaired = size - offset
 
     def _add(self, row, number=None):
@@ -305,9 +335,9 @@ class ResultStore:
 
     def append(self, row: dict) -> None:
         """Add a row and make it durable: one ``write`` of the whole line, then ``fsync``."""
-        missing = [f for f in ROW_FIELDS if f not in row]
-        if missing:
-            raise InvalidInputError(f"row lacks the fields {missing}")
+        problem = row_problem(row, ROW_FIELDS)
+        if problem:
+            raise InvalidInputError(f"not a valid result row: {problem}")
         data = (_row_json(row) + "\n").encode()
         view = memoryview(data)
         while view:
@@ -334,13 +364,14 @@ class ResultStore:
 
 
 def _parse_row(line: bytes):
+    """``(row, None)``, or ``(None, None)`` for a line that is not JSON (what a kill
+    leaves), or ``(None, problem)`` for a JSON line that is not a valid row."""
     try:
         row = json.loads(line)
     except (json.JSONDecodeError, UnicodeDecodeError):
-        return None
-    if not isinstance(row, dict) or any(f not in row for f in ROW_FIELDS):
-        return None
-    return row
+        return None, None
+    problem = row_problem(row, ROW_FIELDS)
+    return (None, problem) if problem else (row, None)
 
 
 def _scan(data: bytes, path):
@@ -355,7 +386,10 @@ def _scan(data: bytes, path):
     # without its newline, incomplete by definition.
     rows, good = [], 0
     for number, line in enumerate(lines, start=1):
-        row = _parse_row(line)
+        row, problem = _parse_row(line)
+        if problem:
+            raise InvalidInputError(f"{path}, line {number}: not a valid result row: "
+                                    f"{problem}; fix or remove the line")
         if row is None:
             if number == len(lines) and not tail:
                 return rows, good, "is not a complete row"
@@ -403,8 +437,11 @@ def _run_serial(tasks) -> Iterator[dict]:
 def _checked(task, call, *args):
     try:
         return call(*args)
+    except ClusterError:
+        raise
     except Exception as exc:
-        raise RuntimeError(f"task {task.describe()} failed: {exc}") from exc
+        raise TaskError(f"task {task.describe()} failed: {exc}") from exc
+
 
 
 #: Set (where unset) in the fork server the workers fork from: the parallelism is
@@ -431,7 +468,8 @@ def _run_processes(tasks, workers) -> Iterator[dict]:
     context.set_forkserver_preload(["mtcontrol.sweep"])
     with _environment(WORKER_ENVIRONMENT):
         multiprocessing.forkserver.ensure_running()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=watch_driver, initargs=(os.getpid(),))
     try:
         futures = {pool.submit(run_task, t): t for t in tasks}
         for future in as_completed(futures):
@@ -440,30 +478,15 @@ def _run_processes(tasks, workers) -> Iterator[dict]:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_dask(tasks, scheduler) -> Iterator[dict]:
-    try:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-    except ImportError as exc:
-        raise ImportError("--scheduler needs dask.distributed: pip install 'mtcontrol[dask]'") \
-            from exc
-    own = not isinstance(scheduler, Client)
-    client = Client(scheduler) if own else scheduler
-    futures = []
-    try:
-        futures = client.map(run_task, list(tasks), pure=False)
-        index = {f.key: t for f, t in zip(futures, tasks)}
-        for future in dask_completed(futures):
-            yield _checked(index[future.key], future.result)
-    finally:
-        client.cancel([f for f in futures if not f.done()])
-        if own:
-            client.close()
+def _run_dask(tasks, client, timeout) -> Iterator[dict]:
+    calls = [(task, (run_task, task)) for task in tasks]
+    for task, future in wait_for_results(client, calls, timeout=timeout):
+        yield _checked(task, future.result)
 
 
-def _executor(tasks, workers, scheduler):
-    if scheduler is not None:
-        return _run_dask(tasks, scheduler)
+def _executor(tasks, workers, client, timeout):
+    if client is not None:
+        return _run_dask(tasks, client, timeout)
     if workers == 0:
         return _run_serial(tasks)
     return _run_processes(tasks, min(workers, len(tasks)))
@@ -478,11 +501,10 @@ class _Progress:
         self.total, self.done = len(tasks), len(tasks) - len(pending)
         weight = sum(t.expected_cost() for t in tasks)
         left = sum(t.expected_cost() for t in pending)
-        # disable=None: tqdm shows the bar only on a terminal.
         self.bar = tqdm(total=weight, initial=weight - left, desc="sweep", smoothing=0.1,
                         bar_format="{desc} {percentage:3.0f}%|{bar}| "
                                    "[{elapsed}<{remaining}{postfix}]",
-                        dynamic_ncols=True, disable=None if enabled else True,
+                        dynamic_ncols=True, disable=not show_progress(enabled),
                         file=sys.stderr, postfix=f"{self.done}/{self.total} fits")
 
     def update(self, task, row):
@@ -497,7 +519,8 @@ class _Progress:
 
 
 def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
-              scheduler=None, progress: bool = False) -> list[dict]:
+              scheduler=None, progress: bool | None = False,
+              timeout: float = DASK_TIMEOUT) -> list[dict]:
     """Run the tasks that ``directory`` does not hold yet; return every task's row.
 
     Parameters
@@ -514,8 +537,20 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
     scheduler : str or distributed.Client, optional
         Address of a running Dask scheduler (``"tcp://HOST:PORT"``) or a client; the
         tasks then run on that cluster and ``workers`` must not be given.
-    progress : bool
-        Show a tqdm bar with an ETA over the whole sweep (only on a terminal).
+    progress : bool or None
+        Show a tqdm bar with an ETA over the whole sweep (``None``: only on a terminal).
+    timeout : float
+        With ``scheduler``: seconds to wait for the scheduler to answer, and for a
+        worker while the cluster has none, before a
+        :class:`~mtcontrol.exceptions.ClusterError`.
+
+    Raises
+    ------
+    TaskError
+        If a fit fails (rows finished before it are kept).
+    ClusterError
+        If the scheduler cannot be reached, has no worker or is lost; when it cannot
+        be reached, nothing is written to ``directory``.
 
     Returns
     -------
@@ -539,6 +574,15 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
     if workers is None:
         workers = default_workers()
     _check_int("workers", workers, 0, "run_sweep")
+    client, own = connect(scheduler, timeout) if scheduler is not None else (None, False)
+    try:
+        return _sweep(tasks, directory, workers, client, timeout, progress)
+    finally:
+        if own:
+            client.close()
+
+
+def _sweep(tasks, directory, workers, client, timeout, progress):
     with ResultStore(directory) as store:
         # Largest first: with K workers the sweep then ends on short fits, not long ones.
         pending = sorted((t for t in tasks if t.key not in store.rows),
@@ -547,7 +591,8 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
         bar = _Progress(tasks, pending, progress)
         try:
             if pending:
-                with contextlib.closing(_executor(pending, workers, scheduler)) as results:
+                with contextlib.closing(_executor(pending, workers, client,
+                                                  timeout)) as results:
                     for row in results:
                         store.append(row)
                         bar.update(by_key[row_key(row)], row)

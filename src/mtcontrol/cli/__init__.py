@@ -28,6 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--version", action="version", version=f"mtcontrol {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the Python traceback of an error (also accepted after "
+                             "the command)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module in MODULES.values():
@@ -43,12 +46,28 @@ def main(argv=None) -> int:
         # against 60-100 s for one fit on a loaded 2-core machine).
         with threadpool_limits(limits=1, user_api="blas"):
             return int(args.func(args) or 0)
-    except (MtcontrolError, ValueError, OSError) as exc:
-        print(f"mtcontrol {args.command}: error: {exc}", file=sys.stderr)
+    except (MtcontrolError, ValueError, OSError, MemoryError) as exc:
+        # Every failure the package anticipates (bad input, a file that cannot be read or
+        # written, a task that failed, an unreachable cluster) is one line; --debug
+        # shows where it came from.
+        if args.debug:
+            raise
+        print(f"mtcontrol {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if args.debug:
+            raise
         print(f"mtcontrol {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(exc) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}"
+    if isinstance(exc, MemoryError) and not str(exc):
+        text = "out of memory"
+    return text
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,7 @@ from ..adaptation import adapt
 from ..fitting import METHODS, fit
 from ..io import load_target
 from ..results import FitResult
-from .common import format_table
+from .common import add_common_arguments, format_table, output_file
 
 
 def register(sub) -> None:
@@ -33,19 +33,22 @@ def register(sub) -> None:
                    help="skip the joint fit (it costs a full fit of M + 1 targets)")
     p.add_argument("--out", metavar="ADAPT.json",
                    help="write the result (mtcontrol.AdaptResult, version 1) here")
+    add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    output_file(args.out, "--out")
     result = FitResult.load(args.result)
     target = load_target(args.target)
-    adapted = adapt(result, target, restarts=args.restarts, seed=args.seed)
+    adapted = adapt(result, target, restarts=args.restarts, seed=args.seed,
+                    progress=args.progress)
     joint = None
     if not args.no_joint:
         method = result.method if result.method in METHODS else "multistart"
         joint_fit = fit(list(result.targets) + [target], result.N,
                         seed=result.seed if result.seed is not None else 0, method=method,
-                        z_max=result.z_max)
+                        z_max=result.z_max, progress=args.progress)
         joint = float(joint_fit.task_costs[-1])
     print(report(adapted, joint))
     if args.out:

@@ -15,7 +15,7 @@ from ..bounds import (
 )
 from ..fitting import fit
 from ..io import write_json
-from .common import add_target_arguments, read_targets
+from .common import add_common_arguments, add_target_arguments, output_file, read_targets
 
 NOT_SCALAR = "targets are not first-order SISO with b c > 0"
 
@@ -54,7 +54,7 @@ def register(sub) -> None:
     p.add_argument("--maxiter", type=int, default=None,
                    help="iterations per start of the fit (default: fit's default)")
     p.add_argument("--json", metavar="OUT.json", help="also write every figure to this JSON file")
-    p.add_argument("--no-progress", action="store_true", help="hide the fit's progress bar")
+    add_common_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -66,6 +66,7 @@ def _theorem5(targets):
 
 
 def run(args) -> int:
+    output_file(args.json, "--json")
     targets = read_targets(args)
     check_positive_int("--order", args.order)
     ub = upper_bound(targets, args.order)
@@ -103,7 +104,7 @@ def run(args) -> int:
 def _fit_rows(args, targets, ub, t5, record):
     init = ub.construction.as_init() if math.isfinite(ub.construction.cost) else None
     result = fit(targets, args.order, seed=args.seed, restarts=max(args.restarts, 1),
-                 maxiter=args.maxiter, init=init, progress=not args.no_progress)
+                 maxiter=args.maxiter, init=init, progress=args.progress)
     J2 = impulse_peak_error(result)
     rows = [["fitted cost J", result.cost, f"{result.method}, {result.nit} iterations"],
             ["fitted J_2", J2, "peak impulse-response error of the fit"]]

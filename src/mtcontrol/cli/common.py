@@ -1,9 +1,12 @@
-"""Helpers shared by the subcommands: reading targets, printing tables."""
+"""Helpers shared by the subcommands: reading targets, output paths, printing tables."""
 
 from __future__ import annotations
 
+import argparse
 import math
 
+from .._serialize import check_output_dir, check_output_file
+from .._validation import check_positive_int, check_seed
 from ..io import load_targets
 from ..targets import as_targets, random_targets
 
@@ -22,13 +25,36 @@ def add_target_arguments(parser) -> None:
                         help="seed of the random targets (default 0)")
 
 
+def add_common_arguments(parser) -> None:
+    """``--progress`` / ``--no-progress`` (default: a bar only on a terminal) and
+    ``--debug`` (also accepted before the subcommand)."""
+    parser.add_argument("--progress", dest="progress", action="store_const", const=True,
+                        default=None, help="show progress bars even when stderr is not a "
+                                           "terminal (default: only on a terminal)")
+    parser.add_argument("--no-progress", dest="progress", action="store_const", const=False,
+                        help="never show progress bars")
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the Python traceback of an error")
+
+
+def output_file(path, option: str):
+    """``path`` checked as a file a save can write (or ``None``); call before any work."""
+    return None if path is None else check_output_file(path, option)
+
+
+def output_dir(path, option: str):
+    """``path`` checked as a directory the command can write; call before any work."""
+    return check_output_dir(path, option)
+
+
 def read_targets(args):
     if (args.targets is None) == (args.random is None):
         raise ValueError("give either a TARGETS.json file or --random M (exactly one)")
     if args.random is not None:
-        if args.random < 1:
-            raise ValueError(f"--random must be a positive number of targets, got {args.random}")
-        return as_targets(random_targets(args.random, args.states, seed=args.target_seed))
+        M = check_positive_int("--random", args.random)
+        n = check_positive_int("--states", args.states)
+        seed = check_seed("--target-seed", args.target_seed)
+        return as_targets(random_targets(M, n, seed=seed))
     return load_targets(args.targets)
 
 

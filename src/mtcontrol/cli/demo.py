@@ -6,7 +6,7 @@ import argparse
 
 from .._validation import check_positive_float, check_positive_int
 from ..demo import run_demo
-from .common import format_table
+from .common import add_common_arguments, format_table, output_dir
 
 
 def register(sub) -> None:
@@ -34,18 +34,19 @@ def register(sub) -> None:
     p.add_argument("--delta", type=float, default=1e-2,
                    help="pre-activation excursion that sets the nonlinear loops' impulse size")
     p.add_argument("--horizon", type=float, default=10.0, help="impulse-response horizon (s)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    output_dir(args.out, "--out")
     for name in ("order", "restarts", "maxiter"):
         check_positive_int(f"--{name}", getattr(args, name))
     for name in ("z_max", "delta", "horizon"):
         check_positive_float(f"--{name.replace('_', '-')}", getattr(args, name))
     summary = run_demo(args.out, order=args.order, seed=args.seed, restarts=args.restarts,
                        maxiter=args.maxiter, z_max=args.z_max, delta=args.delta,
-                       horizon=args.horizon, progress=not args.no_progress)
+                       horizon=args.horizon, progress=args.progress)
     print(report(summary))
     return 0
 

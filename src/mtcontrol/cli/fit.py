@@ -7,10 +7,17 @@ import math
 import textwrap
 
 from .._defaults import Z_MAX
+from .._validation import check_positive_float
 from ..fitting import DEFAULT_METHOD, METHODS, fit
 from ..starts import budget_table
 from ..targets import h2_norm_squared
-from .common import add_target_arguments, format_table, read_targets
+from .common import (
+    add_common_arguments,
+    add_target_arguments,
+    format_table,
+    output_file,
+    read_targets,
+)
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -52,20 +59,34 @@ def register(sub) -> None:
     p.add_argument("--z-max", type=float, default=Z_MAX,
                    help="bound on the pre-activations |z| (inf for none)")
     p.add_argument("--out", metavar="RESULT.json", help="write the FitResult here")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--max-memory", type=float, default=None, metavar="GIB",
+                   help="refuse a fit whose estimated memory exceeds GIB gibibytes "
+                        "(default: the memory available; inf: no check)")
+    add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    output_file(args.out, "--out")
+    max_memory(args.max_memory)
     targets = read_targets(args)
     result = fit(targets, args.order, seed=args.seed, method=args.method,
                  restarts=args.restarts, maxiter=args.maxiter,
                  weights=None if args.weights == "none" else args.weights,
-                 z_max=args.z_max, progress=not args.no_progress)
+                 z_max=args.z_max, progress=args.progress,
+                 max_memory=max_memory(args.max_memory))
     print(report(result))
     if args.out:
         print(f"saved {result.save(args.out)}")
     return 0
+
+
+def max_memory(gib):
+    """``--max-memory`` in bytes for :func:`mtcontrol.fit` (``"auto"`` when not given)."""
+    if gib is None:
+        return "auto"
+    check_positive_float("--max-memory", gib, allow_inf=True)
+    return None if math.isinf(gib) else gib * 2.0 ** 30
 
 
 def report(result) -> str:

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from .._dask import DASK_TIMEOUT, check_address
+from .._validation import check_positive_float
 from ..experiments import (
     FIGURES,
     PAPER,
@@ -20,7 +22,7 @@ from ..experiments import (
 from ..fitting import DEFAULT_METHOD, METHODS
 from ..plots import box_plot, mean_plot
 from ..sweep import run_sweep
-from .common import format_table
+from .common import add_common_arguments, format_table, output_dir
 
 DESCRIPTION = """\
 Run the paper's random-target experiments and compare them with its numbers.
@@ -53,6 +55,9 @@ def register(sub) -> None:
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="run on an existing Dask cluster, e.g. tcp://HOST:8786 "
                             "(needs mtcontrol[dask])")
+    p.add_argument("--dask-timeout", type=float, default=DASK_TIMEOUT, metavar="S",
+                   help="with --scheduler: seconds to wait for the scheduler to answer, "
+                        "and for a worker while the cluster has none (default: %(default)s)")
     p.add_argument("--sets", type=int, metavar="S",
                    help="number of target sets per protocol (overrides --quick)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
@@ -70,11 +75,15 @@ def register(sub) -> None:
     p.add_argument("--no-bound", action="store_true",
                    help="skip the Theorem 3 bound (fig5 needs it)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    out = output_dir(args.out, "--out")
+    if args.scheduler is not None:
+        check_address(args.scheduler)
+    check_positive_float("--dask-timeout", args.dask_timeout)
     figures = expand_figures(args.figure)
     if args.no_bound and "fig5" in figures:
         raise ValueError("fig5 plots the Theorem 3 bound: drop --no-bound")
@@ -82,19 +91,14 @@ def run(args) -> int:
                          sizes=args.sizes, orders=args.orders, n=args.states,
                          method=args.method, restarts=args.restarts, maxiter=args.maxiter,
                          bound=not args.no_bound)
-    out = Path(args.out)
     start = time.perf_counter()
     try:
         rows = run_sweep(tasks, out, workers=args.workers, scheduler=args.scheduler,
-                         progress=not args.no_progress)
+                         progress=args.progress, timeout=args.dask_timeout)
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished fits are saved in {out / 'results.jsonl'}; run the "
               "same command again to resume", file=sys.stderr)
         return 130
-    except (RuntimeError, ImportError, OSError) as exc:
-        # A failed fit, a missing dask, an unreachable scheduler: no traceback needed.
-        print(f"mtcontrol reproduce: error: {exc}", file=sys.stderr)
-        return 1
     elapsed = time.perf_counter() - start
     for figure in figures:
         print(report(figure, rows_for(rows, [t for t in tasks

@@ -1,0 +1,267 @@
+"""Validation of result files read back by :meth:`mtcontrol.FitResult.from_dict` and
+:meth:`mtcontrol.AdaptResult.from_dict`.
+
+A file is trusted only after two kinds of checks, each naming the offending field:
+its shape and types (every field present, matrices numeric, finite and of sizes that
+fit together), then its consistency with the mathematics: every linearization
+``-I + D_i W`` is Hurwitz and the stored costs are what the stored controller gives
+(recomputed with the reference solvers of :mod:`mtcontrol.objective`).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from ._serialize import as_float
+from .activation import sigmoid
+from .exceptions import InvalidInputError, NotHurwitzError
+from .objective import evaluate_cost
+from .targets import as_target, as_targets, h2_norm_squared
+
+__all__ = ["fit_fields", "check_fit_result", "adapt_fields", "check_adapt_result",
+           "COST_RTOL"]
+
+#: Relative tolerance of the recomputed costs (the optimizer's eigenbasis solves and the
+#: reference Schur solves agree to about 1e-10 on well-conditioned controllers).
+COST_RTOL = 1e-6
+
+
+def _get(data, name):
+    if name not in data:
+        raise InvalidInputError(f"field {name!r} is missing")
+    return data[name]
+
+
+def _matrix(data, name, shape=None, *, ndim=2, allow_nan=False):
+    value = _get(data, name)
+    arr = np.array(value, dtype=object) if isinstance(value, list) else None
+    if arr is None or arr.ndim != ndim or arr.size == 0 or not all(
+            isinstance(v, numbers.Real) and not isinstance(v, bool) for v in arr.flat):
+        raise InvalidInputError(f"field {name!r} must be a {ndim}-D list of numbers"
+                                + (f" of shape {shape}" if shape else ""))
+    arr = arr.astype(float)
+    if shape is not None and arr.shape != shape:
+        raise InvalidInputError(f"field {name!r} has shape {arr.shape}, expected {shape}")
+    if not allow_nan and not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"field {name!r} has non-finite entries")
+    return arr
+
+
+def _number(data, name, *, minimum=None, finite=True):
+    value = as_float(_get(data, name), f"field {name!r}")
+    if (finite and not math.isfinite(value)) or (minimum is not None and value < minimum):
+        what = "a finite number" if finite else "a number"
+        raise InvalidInputError(f"field {name!r} must be {what}"
+                                + (f" >= {minimum}" if minimum is not None else "")
+                                + f", got {value!r}")
+    return value
+
+
+def _int(data, name, minimum=0):
+    value = _get(data, name)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise InvalidInputError(f"field {name!r} must be an integer >= {minimum}, "
+                                f"got {value!r}")
+    return value
+
+
+def _bool(data, name):
+    value = _get(data, name)
+    if not isinstance(value, bool):
+        raise InvalidInputError(f"field {name!r} must be true or false, got {value!r}")
+    return value
+
+
+def _str(data, name):
+    value = _get(data, name)
+    if not isinstance(value, str):
+        raise InvalidInputError(f"field {name!r} must be a string, got {value!r}")
+    return value
+
+
+def _z_max(data):
+    # Version-1 files of mtcontrol 0.1.0 wrote null for "no bound".
+    if data.get("z_max") is None:
+        return math.inf
+    value = as_float(data["z_max"], "field 'z_max'")
+    if not value > 0:
+        raise InvalidInputError(f"field 'z_max' must be positive (or \"inf\"), got {value!r}")
+    return value
+
+
+def _status(data):
+    if "status" in data:
+        return _int(data, "status")
+    return 0 if _bool(data, "success") else 1
+
+
+def _controller_fields(data):
+    W = _matrix(data, "W")
+    N = W.shape[0]
+    if W.shape != (N, N):
+        raise InvalidInputError(f"field 'W' must be square, got shape {W.shape}")
+    B = _matrix(data, "B")
+    C = _matrix(data, "C")
+    if B.shape[0] != N:
+        raise InvalidInputError(f"field 'B' has {B.shape[0]} rows but W is {N}x{N}")
+    if C.shape[1] != N:
+        raise InvalidInputError(f"field 'C' has {C.shape[1]} columns but W is {N}x{N}")
+    return W, B, C
+
+
+def _check_z(z, z_max):
+    if np.any(np.abs(z[np.isfinite(z)]) > z_max):
+        raise InvalidInputError(f"field 'pre_activation' has entries beyond z_max = {z_max:g}")
+
+
+def fit_fields(data) -> dict:
+    """The keyword arguments of :class:`~mtcontrol.results.FitResult` from a file's
+    dictionary, every field checked for presence, type and shape.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed JSON of a ``mtcontrol.FitResult`` file (header already checked).
+
+    Returns
+    -------
+    dict
+        ``cost``, ``task_costs``, ``W``, ``B``, ``C``, ``pre_activation``, ``targets``,
+        ``weights`` and the scalar fields.
+    """
+    W, B, C = _controller_fields(data)
+    N = W.shape[0]
+    raw = _get(data, "targets")
+    if not isinstance(raw, list) or not raw or not all(isinstance(t, dict) for t in raw):
+        raise InvalidInputError("field 'targets' must be a nonempty list of {A, B, C} objects")
+    try:
+        targets = as_targets(raw)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"field 'targets': {exc}") from None
+    M = len(targets)
+    if (targets[0].m, targets[0].p) != (B.shape[1], C.shape[0]):
+        raise InvalidInputError(f"fields 'B', 'C' have {B.shape[1]} inputs and {C.shape[0]} "
+                                f"outputs but the targets {targets[0].m} and {targets[0].p}")
+    z_max = _z_max(data)
+    z = _matrix(data, "pre_activation", (M, N))
+    _check_z(z, z_max)
+    weights = _matrix(data, "weights", (M,), ndim=1)
+    if np.any(weights <= 0):
+        raise InvalidInputError("field 'weights' must be positive")
+    costs = _get(data, "task_costs")
+    if not isinstance(costs, list) or len(costs) != M:
+        raise InvalidInputError(f"field 'task_costs' must be a list of M = {M} numbers")
+    task_costs = np.array([_number({"task_costs": c}, "task_costs") for c in costs])
+    seed = data.get("seed")
+    if seed is not None:
+        seed = _int(data, "seed")
+    history = data.get("history", [])
+    if not isinstance(history, list):
+        raise InvalidInputError("field 'history' must be a list of numbers")
+    info = data.get("info", {})
+    if not isinstance(info, dict):
+        raise InvalidInputError("field 'info' must be an object")
+    return dict(
+        cost=_number(data, "cost"), task_costs=task_costs, W=W, B=B, C=C,
+        pre_activation=z, targets=targets, weights=weights, z_max=z_max,
+        method=_str(data, "method"), seed=seed, success=_bool(data, "success"),
+        status=_status(data), message=_str(data, "message"), nit=_int(data, "nit"),
+        seconds=_number(data, "seconds", minimum=0),
+        history=[as_float(h, "field 'history'") for h in history], info=dict(info))
+
+
+def _recomputed(W, B, C, z, targets, weights=None):
+    try:
+        return evaluate_cost(W, B, C, sigmoid(np.atleast_2d(z)), targets, weights=weights)
+    except NotHurwitzError as exc:
+        raise InvalidInputError(f"fields 'W', 'pre_activation': {exc}; not a result of a "
+                                "fit") from None
+
+
+def _close(stored, computed, scale):
+    return abs(stored - computed) <= COST_RTOL * max(abs(computed), 1e-9 * scale) + 1e-300
+
+
+def check_fit_result(result) -> None:
+    """Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless every linearization
+    of ``result`` is Hurwitz and its ``cost`` and ``task_costs`` are what its controller
+    gives.
+
+    Parameters
+    ----------
+    result : FitResult
+    """
+    c = result.controller
+    ev = _recomputed(c.W, c.B, c.C, result.pre_activation, result.targets, result.weights)
+    trivial = float(np.dot(result.weights, [h2_norm_squared(t) for t in result.targets]))
+    for i, (stored, computed) in enumerate(zip(result.task_costs, np.maximum(ev.task_costs, 0))):
+        if not _close(stored, computed, trivial):
+            raise InvalidInputError(f"field 'task_costs'[{i}] = {stored!r} does not match the "
+                                    f"H2 error of the stored controller ({computed!r})")
+    if not _close(result.cost, float(result.weights @ np.maximum(ev.task_costs, 0)), trivial):
+        raise InvalidInputError(f"field 'cost' = {result.cost!r} does not match the cost of "
+                                f"the stored controller ({ev.cost!r})")
+
+
+def adapt_fields(data) -> dict:
+    """The keyword arguments of :class:`~mtcontrol.results.AdaptResult` from a file's
+    dictionary (see :func:`fit_fields`).
+
+    Parameters
+    ----------
+    data : dict
+        The parsed JSON of a ``mtcontrol.AdaptResult`` file (header already checked).
+
+    Returns
+    -------
+    dict
+    """
+    W, B, C = _controller_fields(data)
+    raw = _get(data, "target")
+    if not isinstance(raw, dict):
+        raise InvalidInputError("field 'target' must be an {A, B, C} object")
+    try:
+        target = as_target(raw, "field 'target'")
+    except InvalidInputError as exc:
+        raise InvalidInputError(str(exc)) from None
+    status = _status(data)
+    # A search with no feasible start (status 3) stores NaN pre-activations and an
+    # infinite error.
+    z = _matrix(data, "pre_activation", (W.shape[0],), ndim=1, allow_nan=status == 3)
+    z_max = _z_max(data)
+    _check_z(z, z_max)
+    info = data.get("info", {})
+    if not isinstance(info, dict):
+        raise InvalidInputError("field 'info' must be an object")
+    return dict(W=W, B=B, C=C, target=target, pre_activation=z,
+                h2_error=_number(data, "h2_error", finite=status != 3),
+                trivial=_number(data, "trivial", minimum=0), z_max=z_max,
+                success=_bool(data, "success"), status=status,
+                message=_str(data, "message"), nit=_int(data, "nit"),
+                seconds=_number(data, "seconds", minimum=0), info=dict(info))
+
+
+def check_adapt_result(result) -> None:
+    """Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless ``result``'s
+    ``trivial`` and ``h2_error`` are those of its target and fixed controller (and its
+    linearization is Hurwitz).
+
+    Parameters
+    ----------
+    result : AdaptResult
+    """
+    trivial = h2_norm_squared(result.target)
+    if not _close(result.trivial, trivial, trivial):
+        raise InvalidInputError(f"field 'trivial' = {result.trivial!r} is not the squared H2 "
+                                f"norm of the target ({trivial!r})")
+    if result.status == 3:
+        return
+    c = result.controller
+    error = max(float(_recomputed(c.W, c.B, c.C, result.pre_activation,
+                                  [result.target]).cost), 0.0)
+    if not _close(result.h2_error, error, trivial):
+        raise InvalidInputError(f"field 'h2_error' = {result.h2_error!r} does not match the "
+                                f"H2 error of the stored controller ({error!r})")
