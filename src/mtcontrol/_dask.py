@@ -9,13 +9,15 @@ started, or every one died), and the connection to the scheduler is lost mid-swe
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 import re
 import time
 
 from .exceptions import ClusterError, InvalidInputError, MissingDependencyError
 
-__all__ = ["DASK_TIMEOUT", "check_address", "connect", "wait_for_results"]
+__all__ = ["DASK_TIMEOUT", "check_address", "connect", "cluster", "wait_for_results"]
 
 #: Seconds to wait for a scheduler to answer, and for a worker to appear when the
 #: cluster has none, before giving up.
@@ -68,6 +70,31 @@ def connect(scheduler, timeout: float = DASK_TIMEOUT):
     return client, True
 
 
+@contextlib.contextmanager
+def cluster(scheduler, timeout: float = DASK_TIMEOUT):
+    """A connected client for ``scheduler`` (see :func:`connect`), closed on exit if it
+    was created here.  While it is open, ``distributed``'s own log messages (tracebacks
+    of its reconnection attempts) are silenced: its faults reach the caller as one
+    :class:`ClusterError`."""
+    _distributed()  # its loggers exist (with their configured levels) once imported
+    loggers = [logging.getLogger(name) for name in list(logging.root.manager.loggerDict)
+               if name == "distributed" or name.startswith("distributed.")]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL + 1)
+    try:
+        client, own = connect(scheduler, timeout)
+        try:
+            yield client
+        finally:
+            if own:
+                with contextlib.suppress(Exception):
+                    client.close()
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
+
+
 def _workers(client) -> int:
     return len(client.scheduler_info().get("workers", {}))
 
@@ -80,23 +107,18 @@ def wait_for_results(client, calls, *, timeout: float = DASK_TIMEOUT, poll: floa
     cluster has had no worker for ``timeout`` seconds while results are pending.
     Unfinished futures are cancelled on exit.
     """
-    distributed = _distributed()
     calls = list(calls)
     futures = [client.submit(fn, arg, pure=False) for _, (fn, arg) in calls]
     label = {f.key: lab for f, (lab, _) in zip(futures, calls)}
-    pending = set(futures)
+    pending = list(futures)
     idle_since = None
     try:
         while pending:
-            try:
-                done, pending = distributed.wait(pending, timeout=poll,
-                                                 return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                done = set()
-            except Exception:
-                _check_connected(client)
-                raise
+            done = [f for f in pending if f.done()]
+            if not done:
+                time.sleep(poll)
             _check_connected(client)
+            pending = [f for f in pending if not any(f is d for d in done)]
             for future in done:
                 yield label[future.key], future
             if done or _workers(client) > 0:
@@ -107,8 +129,8 @@ def wait_for_results(client, calls, *, timeout: float = DASK_TIMEOUT, poll: floa
                 raise ClusterError(
                     f"the Dask cluster at {client.scheduler.address} has had no worker "
                     f"for {timeout:g} s ({len(pending)} fits waiting): start workers "
-                    "(dask worker ADDRESS) or check why they died; finished fits are "
-                    "saved, run the same command again to resume")
+                    "(dask worker ADDRESS) or check why they died; fits finished so far "
+                    "are saved; run the same command again to resume")
     finally:
         if client.status == "running":
             client.cancel([f for f in futures if not f.done()])
@@ -118,5 +140,5 @@ def _check_connected(client):
     """Raise :class:`ClusterError` if the client has lost its scheduler."""
     if client.status != "running":
         raise ClusterError(f"lost the connection to the Dask scheduler (client "
-                           f"{client.status}); finished fits are saved, run the same "
-                           "command again to resume")
+                           f"{client.status}); fits finished so far are saved; run the "
+                           "same command again to resume")

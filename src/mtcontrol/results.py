@@ -190,6 +190,11 @@ class FitResult(TaskViews, _Persistent):
         message = STATUS_MESSAGES[status]
         if not converged:
             message = f"not converged after {nit} iterations: " + message.split(": ", 1)[1]
+        trivial = float(objective.weights @ [t.h2_squared for t in objective.targets])
+        if not cost < trivial * (1 - 1e-9):
+            # A stationary point at C = 0 passes the convergence test: say what it is.
+            message = (f"no improvement over the trivial controller C = 0 (cost "
+                       f"{trivial:.6g}); the optimizer reports: {message}")
         return cls(
             cost=float(cost), task_costs=np.asarray(task), controller=NeuralController(W, B, C),
             pre_activation=np.asarray(z),

@@ -57,7 +57,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from ._dask import DASK_TIMEOUT, connect, wait_for_results
+from ._dask import DASK_TIMEOUT, cluster, wait_for_results
 from ._processes import watch_driver
 from ._progress import show_progress
 from ._rows import row_problem
@@ -574,12 +574,11 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
     if workers is None:
         workers = default_workers()
     _check_int("workers", workers, 0, "run_sweep")
-    client, own = connect(scheduler, timeout) if scheduler is not None else (None, False)
-    try:
+    if scheduler is None:
+        return _sweep(tasks, directory, workers, None, timeout, progress)
+    # Connected before the store is opened: an unreachable cluster leaves nothing behind.
+    with cluster(scheduler, timeout) as client:
         return _sweep(tasks, directory, workers, client, timeout, progress)
-    finally:
-        if own:
-            client.close()
 
 
 def _sweep(tasks, directory, workers, client, timeout, progress):

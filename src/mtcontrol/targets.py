@@ -17,6 +17,7 @@ import control
 import numpy as np
 import scipy.signal
 
+from ._defaults import HURWITZ_MARGIN
 from .exceptions import InvalidInputError
 from .lti import h2_squared
 
@@ -56,6 +57,11 @@ class Target(NamedTuple):
         return self.C.shape[0]
 
 
+#: Largest magnitude of an entry of a system matrix: the Gramians square the entries,
+#: and squares above about 1e308 overflow float64.
+ENTRY_LIMIT = 1e150
+
+
 def _matrix(value, name: str, label: str) -> np.ndarray:
     try:
         arr = np.array(value)
@@ -77,6 +83,10 @@ def _matrix(value, name: str, label: str) -> np.ndarray:
         raise InvalidInputError(f"{label}: {name} must be a 2-D matrix, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"{label}: {name} has NaN or inf entries")
+    if arr.size and np.max(np.abs(arr)) > ENTRY_LIMIT:
+        raise InvalidInputError(
+            f"{label}: {name} has an entry of magnitude {np.max(np.abs(arr)):.3g}, beyond "
+            f"{ENTRY_LIMIT:.0e}: products such as B B^T would overflow float64")
     return arr
 
 
@@ -99,8 +109,9 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
     ------
     InvalidInputError
         If the system is discrete time, has a nonzero feedthrough, complex, NaN or inf
-        entries, inconsistent shapes, or (with ``stable``) is not Hurwitz (the offending
-        eigenvalue is named).
+        entries, entries beyond ``ENTRY_LIMIT`` in magnitude, inconsistent shapes, or
+        (with ``stable``) has an eigenvalue with real part above ``-HURWITZ_MARGIN``
+        (1e-9; the offending eigenvalue is named).
     """
     feedthrough = None
     if isinstance(system, control.TransferFunction):
@@ -154,6 +165,13 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
         raise InvalidInputError(
             f"{label} is not stable: eigenvalue {worst:.6g} has real part >= 0 "
             "(its H2 norm is infinite)"
+            )
+    if worst.real >= -HURWITZ_MARGIN:
+        # The same margin as for the controller's linearizations: a pole this close to
+        # the imaginary axis makes the H2 norm a matter of rounding.
+        raise InvalidInputError(
+            f"{label} is numerically marginal: eigenvalue {worst:.6g} has real part "
+            f"within {HURWITZ_MARGIN:g} of 0 (its H2 norm is not reliable in float64)"
             )
     return Target(A, B, C)
 

@@ -8,7 +8,7 @@ from ..adaptation import adapt
 from ..fitting import METHODS, fit
 from ..io import load_target
 from ..results import FitResult
-from .common import add_common_arguments, format_table, output_file
+from .common import add_common_arguments, check_options, format_table, output_file
 
 
 def register(sub) -> None:
@@ -38,6 +38,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    check_options(args)
     output_file(args.out, "--out")
     result = FitResult.load(args.result)
     target = load_target(args.target)

@@ -15,7 +15,13 @@ from ..bounds import (
 )
 from ..fitting import fit
 from ..io import write_json
-from .common import add_common_arguments, add_target_arguments, output_file, read_targets
+from .common import (
+    add_common_arguments,
+    add_target_arguments,
+    check_options,
+    output_file,
+    read_targets,
+)
 
 NOT_SCALAR = "targets are not first-order SISO with b c > 0"
 
@@ -66,6 +72,7 @@ def _theorem5(targets):
 
 
 def run(args) -> int:
+    check_options(args)
     output_file(args.json, "--json")
     targets = read_targets(args)
     check_positive_int("--order", args.order)

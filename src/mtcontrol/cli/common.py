@@ -37,6 +37,19 @@ def add_common_arguments(parser) -> None:
                         help="show the Python traceback of an error")
 
 
+#: Integer options checked by :func:`check_options`: name -> smallest value.
+INTEGER_OPTIONS = {"seed": 0, "target_seed": 0, "order": 1, "restarts": 1, "maxiter": 1,
+                   "random": 1, "states": 1, "workers": 0, "sets": 1}
+
+
+def check_options(args) -> None:
+    """Check the integer options a command has (when given), naming the option."""
+    for name, minimum in INTEGER_OPTIONS.items():
+        value = getattr(args, name, None)
+        if value is not None:
+            check_positive_int(f"--{name.replace('_', '-')}", value, minimum)
+
+
 def output_file(path, option: str):
     """``path`` checked as a file a save can write (or ``None``); call before any work."""
     return None if path is None else check_output_file(path, option)

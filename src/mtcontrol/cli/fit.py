@@ -14,6 +14,7 @@ from ..targets import h2_norm_squared
 from .common import (
     add_common_arguments,
     add_target_arguments,
+    check_options,
     format_table,
     output_file,
     read_targets,
@@ -67,6 +68,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    check_options(args)
     output_file(args.out, "--out")
     max_memory(args.max_memory)
     targets = read_targets(args)

@@ -22,7 +22,7 @@ from ..experiments import (
 from ..fitting import DEFAULT_METHOD, METHODS
 from ..plots import box_plot, mean_plot
 from ..sweep import run_sweep
-from .common import add_common_arguments, format_table, output_dir
+from .common import add_common_arguments, check_options, format_table, output_dir
 
 DESCRIPTION = """\
 Run the paper's random-target experiments and compare them with its numbers.
@@ -80,6 +80,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    check_options(args)
     out = output_dir(args.out, "--out")
     if args.scheduler is not None:
         check_address(args.scheduler)
