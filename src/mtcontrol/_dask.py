@@ -89,7 +89,7 @@ def cluster(scheduler, timeout: float = DASK_TIMEOUT):
         finally:
             if own:
                 with contextlib.suppress(Exception):
-                    client.close()
+                    client.close(timeout=2)
     finally:
         for logger, level in zip(loggers, levels):
             logger.setLevel(level)
