@@ -257,6 +257,7 @@ def test_10_no_improvement_over_the_trivial_controller_is_said():
     result = FitResult.from_objective(objective, theta, method="bfgs", seed=0, converged=True,
                                       nit=1, history=[], start_time=0.0)
     assert result.message.startswith("no improvement over the trivial controller C = 0")
+    assert (result.status, result.success) == (4, False)
 
 
 def test_10_non_finite_numbers_are_written_as_strings(tmp_path, fitted):

@@ -129,7 +129,7 @@ def test_positive_floats():
 
 # -- the results' files --------------------------------------------------------------
 
-def test_a_fit_result_with_infinite_cost_saves_strict_json_and_loads_back(tmp_path):
+def test_a_fit_result_with_infinite_cost_saves_strict_json_and_is_refused_on_load(tmp_path):
     result = fit(random_targets(2, seed=0), 1, seed=0, restarts=1, maxiter=3)
     result.cost = math.inf
     result.task_costs = np.array([math.inf, 1.0])
@@ -138,10 +138,15 @@ def test_a_fit_result_with_infinite_cost_saves_strict_json_and_loads_back(tmp_pa
     text = path.read_text()
     data = strict_loads(text)                            # RFC 8259 JSON: no Infinity/NaN
     assert data["cost"] == "inf" and data["task_costs"] == ["inf", 1.0]
-    back = FitResult.load(path)
-    assert back.cost == math.inf
-    np.testing.assert_array_equal(back.task_costs, [math.inf, 1.0])
-    np.testing.assert_array_equal(back.controller.W, result.controller.W)
+    # A fit's cost is finite, so the loader (which recomputes it) refuses this file ...
+    with pytest.raises(ValueError, match="field 'task_costs' must be a finite number, got inf"):
+        FitResult.load(path)
+    # ... and reads back a genuine one whose diagnostics hold non-finite numbers.
+    genuine = fit(random_targets(2, seed=0), 1, seed=0, restarts=1, maxiter=3)
+    genuine.info["restart_costs"] = [math.inf, math.nan]
+    back = FitResult.load(genuine.save(tmp_path / "g.json"))
+    assert back.cost == genuine.cost
+    np.testing.assert_array_equal(back.controller.W, genuine.controller.W)
     assert back.info["restart_costs"] == ["inf", "nan"]  # info is kept as written
 
 

@@ -41,6 +41,7 @@ STATUS_MESSAGES = {
     1: "not converged: maxiter reached or the line search could not decrease the cost",
     2: "no start could be brought to a controller that stabilizes every loop",
     3: "no start is feasible (no pre-activation tried makes -I + D W Hurwitz)",
+    4: "no improvement over the trivial controller C = 0: the fit stopped at its cost",
 }
 
 
@@ -131,8 +132,8 @@ class FitResult(TaskViews, _Persistent):
     success : bool
         Whether the optimizer met its convergence test (rather than ``maxiter``).
     status : int
-        0 converged, 1 not converged, 2 no stabilizing start (closed-loop fit); see
-        :data:`STATUS_MESSAGES`.
+        0 converged, 1 not converged, 2 no stabilizing start (closed-loop fit), 4 no
+        improvement over the trivial controller ``C = 0``; see :data:`STATUS_MESSAGES`.
     message : str
     nit : int
         Iterations of the kept run.
@@ -191,10 +192,11 @@ class FitResult(TaskViews, _Persistent):
         if not converged:
             message = f"not converged after {nit} iterations: " + message.split(": ", 1)[1]
         trivial = float(objective.weights @ [t.h2_squared for t in objective.targets])
-        if not cost < trivial * (1 - 1e-9):
-            # A stationary point at C = 0 passes the convergence test: say what it is.
-            message = (f"no improvement over the trivial controller C = 0 (cost "
-                       f"{trivial:.6g}); the optimizer reports: {message}")
+        if method != "closed-loop" and not cost < trivial * (1 - 1e-9):
+            # C = 0 is a stationary point, so a run can pass the convergence test there
+            # (a target with a pole at -1e-12 did, after one iteration): say what it is.
+            status, converged = 4, False
+            message = f"{STATUS_MESSAGES[4]} (cost {trivial:.6g})"
         return cls(
             cost=float(cost), task_costs=np.asarray(task), controller=NeuralController(W, B, C),
             pre_activation=np.asarray(z),
