@@ -26,9 +26,11 @@ peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
 print(json.dumps([fit_memory_estimate([2] * M, N, 1, 1, R, method), peak - base]))
 """
 
+# (M, N, restarts, method); (3, 60, 2, "multistart") measured 14.2 GiB against an
+# estimate of 20.5 GiB: left out, it needs that much memory.
 SIZES = [(5, 2, 32, "multistart"), (50, 2, 8, "multistart"), (200, 2, 4, "multistart"),
-         (5, 20, 4, "multistart"), (3, 60, 2, "multistart"), (20, 8, 4, "multistart"),
-         (200, 2, 8, "bfgs"), (3, 150, 8, "bfgs")]
+         (5, 20, 4, "multistart"), (20, 8, 4, "multistart"), (200, 2, 8, "bfgs"),
+         (3, 40, 8, "bfgs")]
 
 
 def main():

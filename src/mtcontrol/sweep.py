@@ -29,12 +29,18 @@ Backends
     ``workers=0``: in this process, serially.  ``workers=K >= 1``: a local
     :class:`concurrent.futures.ProcessPoolExecutor` of ``K`` processes (``forkserver``
     start, so threads of the parent are not forked; one BLAS thread per worker, see
-    :data:`WORKER_ENVIRONMENT`).  As with any ``multiprocessing`` code, a script that
+    :data:`WORKER_ENVIRONMENT`); each worker watches the driver and exits within a
+    second of its death, even after a SIGKILL (:mod:`mtcontrol._processes`), and the
+    fork server and resource tracker follow.  As with any ``multiprocessing`` code, a script that
     calls :func:`run_sweep` with several workers needs an
     ``if __name__ == "__main__":`` guard.  ``scheduler="tcp://HOST:PORT"``
     (or a ``distributed.Client``): an existing Dask cluster, through
     ``dask.distributed`` (the optional extra ``mtcontrol[dask]``); its workers must be
-    able to import ``mtcontrol``.
+    able to import ``mtcontrol``.  An unreachable scheduler, a cluster without workers
+    and a lost scheduler end the sweep within ``timeout`` s (:mod:`mtcontrol._dask`).
+
+When nothing ran (an unreachable cluster, a failed first fit) the store removes the
+empty files it created.
 
 Rows are keyed by the task fields, not by the code version: after changing the fit,
 use a fresh directory.
@@ -259,6 +265,7 @@ class ResultStore:
                                     "its rows (make it writable or use another --out)")
         self._created_dir = not self.directory.exists()
         self._created_file = not self.path.exists()
+        self._created_lock = not (self.directory / LOCK_NAME).exists()
         self.directory.mkdir(parents=True, exist_ok=True)
         import fcntl  # POSIX only: imported here so that the package loads everywhere
         self._lock = open(self.directory / LOCK_NAME, "a")
@@ -294,8 +301,9 @@ class ResultStore:
         with contextlib.suppress(OSError):
             if self.path.stat().st_size == 0:
                 self.path.unlink()
-                if self._created_dir:
+                if self._created_lock:
                     (self.directory / LOCK_NAME).unlink()
+                if self._created_dir:
                     self.directory.rmdir()
 
     def _load(self):
