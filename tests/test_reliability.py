@@ -102,6 +102,8 @@ def test_1_workers_die_within_seconds_of_a_sigkill_of_their_driver(tmp_path):
     while time.monotonic() - killed < 10 and set(_children()) & procs:
         time.sleep(0.1)
     left = set(_children()) & procs
+    for pid in left:  # a failing run must not leave its orphans on the test machine
+        os.kill(pid, signal.SIGKILL)
     assert not left, f"{len(left)} processes outlived their driver"
     assert time.monotonic() - killed < 5
 
