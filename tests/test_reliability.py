@@ -265,36 +265,37 @@ def _listening(port):
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def test_9_dask_faults_are_one_line_and_leave_nothing(tmp_path):
-    pytest.importorskip("distributed")
+def test_9_dask_faults_are_one_line_and_leave_nothing(tmp_path, monkeypatch, capsys):
+    distributed = pytest.importorskip("distributed")
     port = _free_port()
-    scheduler = subprocess.Popen(
-        [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-         "--port", str(port), "--no-dashboard"], env=ENV, stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL)
+    # A scheduler without workers, in this process (a thread), so that it can be stopped.
+    scheduler = distributed.LocalCluster(n_workers=0, processes=False, host="127.0.0.1",
+                                         scheduler_port=port, dashboard_address=None)
     quick = ["reproduce", "fig3", "--quick", "--no-plots", "--dask-timeout"]
     here = f"tcp://127.0.0.1:{port}"
     try:
-        t0 = time.monotonic()
-        clients = [start([*quick, "2", "--scheduler", "tcp://127.0.0.1:1", "--out", "a"],
-                         tmp_path),
-                   start([*quick, "2", "--scheduler", "tcp://127.0.0.1:99999", "--out", "b"],
-                         tmp_path)]
-        assert _wait_for(lambda: _listening(port), 30)
-        clients += [start([*quick, "2", "--scheduler", here, "--out", "c"], tmp_path),
+        # The faults that need a cluster, in real processes, side by side ...
+        clients = [start([*quick, "2", "--scheduler", here, "--out", "c"], tmp_path),
                    start([*quick, "60", "--scheduler", here, "--out", "d"], tmp_path)]
-        results = [p.communicate(timeout=60) for p in clients[:3]]
-        assert time.monotonic() - t0 < 30
+        # ... while the ones that need none run here (the same entry point).
+        monkeypatch.chdir(tmp_path)
+        t0 = time.monotonic()
+        for address, out, match in (("tcp://127.0.0.1:1", "a", "cannot reach the Dask "
+                                     "scheduler at tcp://127.0.0.1:1 within 2 s"),
+                                    ("tcp://127.0.0.1:99999", "b",
+                                     "port must be an integer in 1..65535")):
+            rc = main([*quick, "2", "--scheduler", address, "--out", out])
+            captured = capsys.readouterr()
+            assert_one_line_error((rc, captured.out, captured.err), "reproduce", match)
+        assert time.monotonic() - t0 < 10  # a few seconds, not distributed's 30
+        assert _wait_for(lambda: _listening(port), 30)
+        c = clients[0].communicate(timeout=60)
         # The last client is connected (its store is open): now the scheduler dies.
         assert _wait_for(lambda: (tmp_path / "d" / "results.jsonl").exists(), 30)
     finally:
-        scheduler.kill()
-        scheduler.wait()
-    results.append(clients[3].communicate(timeout=60))
-    (a, b, c, d) = [(p.returncode, o.decode(), e.decode()) for p, (o, e) in
-                    zip(clients, results)]
-    assert_one_line_error(a, "reproduce", "cannot reach the Dask scheduler")
-    assert_one_line_error(b, "reproduce", "port must be an integer in 1..65535")
+        scheduler.close()
+    d = clients[1].communicate(timeout=60)
+    c, d = [(p.returncode, o.decode(), e.decode()) for p, (o, e) in zip(clients, (c, d))]
     assert_one_line_error(c, "reproduce", "has had no worker for 2 s")
     assert_one_line_error(d, "reproduce", "lost the connection to the Dask scheduler")
     assert sorted(os.listdir(tmp_path)) == []  # nothing left behind in any --out
