@@ -262,7 +262,8 @@ class AdaptResult(TaskViews, _Persistent):
     pre_activation : (N,) ndarray
         The fitted ``z``; ``D = sigmoid(z)``, ``x_eq = softplus(z)``, ``bias = z - W x_eq``.
     h2_error : float
-        ``||Sigma^D - Sigma^L||_H2^2`` at the fitted bias.
+        ``||Sigma^D - Sigma^L||_H2^2`` at the fitted bias (rounding below zero is
+        clipped at 0).
     trivial : float
         ``||Sigma^D||_H2^2``, the error of a zero controller.  The fixed ``C`` does not
         allow a zero output, so beating it is not automatic.

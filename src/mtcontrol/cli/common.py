@@ -28,11 +28,14 @@ def add_target_arguments(parser) -> None:
 def add_common_arguments(parser) -> None:
     """``--progress`` / ``--no-progress`` (default: a bar only on a terminal) and
     ``--debug`` (also accepted before the subcommand)."""
+    # "%(default).0s" prints nothing; it keeps ArgumentDefaultsHelpFormatter from
+    # appending "(default: None)".
     parser.add_argument("--progress", dest="progress", action="store_const", const=True,
                         default=None, help="show progress bars even when stderr is not a "
-                                           "terminal (default: only on a terminal)")
+                                           "terminal (default: only on a terminal)"
+                                           "%(default).0s")
     parser.add_argument("--no-progress", dest="progress", action="store_const", const=False,
-                        help="never show progress bars")
+                        help="never show progress bars%(default).0s")
     parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the Python traceback of an error")
 

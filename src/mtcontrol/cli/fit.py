@@ -62,7 +62,7 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="RESULT.json", help="write the FitResult here")
     p.add_argument("--max-memory", type=float, default=None, metavar="GIB",
                    help="refuse a fit whose estimated memory exceeds GIB gibibytes "
-                        "(default: the memory available; inf: no check)")
+                        "(default: the memory available; inf: no check)%(default).0s")
     add_common_arguments(p)
     p.set_defaults(func=run)
 
