@@ -9,8 +9,9 @@ optimizers, for the largest batch of parameter vectors one call evaluates:
 * per parameter vector and task: the linearization, its eigenvectors and their
   inverse (about ``88 N^2`` bytes) and the complex Gramian blocks of the eigenbasis
   solve (about ``16 [(n + N)(6 N + 5 m) + 3 (N + p)(N + m)]`` bytes);
-* per start: ``P x P`` matrices of the optimizer (``P`` parameters): five for the
-  trust region's finite-difference Hessian, three for BFGS.
+* per start: ``P x P`` matrices of the optimizer (``P`` parameters) at its peak:
+  five for the trust region (its finite-difference Hessian) and for BFGS, one for
+  gradient descent.
 
 The trust region evaluates ``restarts * P`` points in one batch when it forms its
 finite-difference Hessians; the other methods evaluate about ``2 restarts``.  The
@@ -83,10 +84,9 @@ def fit_memory_estimate(state_sizes, N: int, m: int, p: int, restarts: int,
     fixed = 8.0 * 4 * N * N * sum(n + N for n in groups)
     per_point = sum(88.0 * N * N + 16.0 * ((n + N) * (6 * N + 5 * m) + 3 * (N + p) * (N + m))
                     for n in state_sizes) + 8.0 * 3 * P
-    if method == "multistart":
-        batch, matrices = restarts * P, 5
-    else:
-        batch, matrices = 2 * restarts, 3
+    # Points per objective call, and P x P matrices per start at the peak.
+    batch, matrices = {"multistart": (restarts * P, 5), "bfgs": (2 * restarts, 5)}.get(
+        method, (2 * restarts, 1))
     return fixed + batch * per_point + matrices * 8.0 * restarts * P * P
 
 
