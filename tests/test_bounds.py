@@ -14,7 +14,6 @@ from scipy.optimize import minimize_scalar
 from mtcontrol import fit, random_targets
 from mtcontrol.bounds import (
     RHO_STAR,
-    _l1_terms,
     impulse_lower_bound,
     impulse_peak_error,
     l1_error,
@@ -24,6 +23,7 @@ from mtcontrol.bounds import (
     upper_bound,
 )
 from mtcontrol.cli import main
+from mtcontrol.l1_bound import _l1_terms
 from mtcontrol.lti import balanced_realization, hinf_norm
 from mtcontrol.objective import cost_and_gradient
 from mtcontrol.targets import as_targets, h2_norm_squared
@@ -417,6 +417,8 @@ def test_theorem5_for_two_targets_is_the_brute_force_minimum(a, r):
         assert bound.value == pytest.approx(best, rel=1e-6)
     else:
         assert bound.value <= best * (1 + 1e-12)      # equal up to rounding when tight
+        if bound.terms[1] <= bound.terms[0]:          # -A(l, j) the smallest: still exact
+            assert bound.value == pytest.approx(best, rel=1e-6)
 
 
 @settings(max_examples=8, deadline=None)

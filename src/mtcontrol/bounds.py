@@ -12,16 +12,24 @@ Lower bound on ``J_2`` (Theorem 4), :func:`impulse_lower_bound`
     induced 2-norm), evaluated for a controller by :func:`impulse_peak_error`.
 
 Lower bound on ``J_1`` (Theorem 5), :func:`scalar_l1_lower_bound`
-    First-order SISO targets ``(a_i, b_i, c_i)`` with ``a_i < 0``, ``r_i = b_i c_i > 0``
-    and a first-order controller (``N = 1``); ``J_1`` is the sum of the L1 norms of
-    the impulse-response errors, evaluated in closed form by :func:`l1_error`.
+    First-order SISO targets and ``N = 1`` (:mod:`mtcontrol.l1_bound`, re-exported here).
 
-What was found checking the printed statements numerically (see the docstrings of
-:func:`upper_bound` and :class:`ScalarL1Bound`): ``(J^B)^2`` is not always an upper
-bound on the balanced-truncation error, and Theorem 3's bound fails for some MIMO
-targets; Theorem 5's ``A(j, l)`` is not the optimum once ``r_l / r_j`` exceeds
-``-2 W_{-1}(-1/2e)`` (about 5.357), where the printed bound stays valid but is not tight.
-Both printed values are returned as printed, beside exact quantities that show it.
+What numerical checks of the printed statements found (the documentation's "Notes on
+the paper" gives the evidence):
+
+* Theorem 3 as printed is not a bound for every target set: with several inputs or
+  several outputs per target, already at ``M = 1``, ``N = 1``, the optimum itself can
+  lie above it.  Its ``J^B`` takes the H-infinity norm of ``Sigma_aux`` built on
+  ``A^B``; the balanced-truncation error is governed by the same system built on
+  ``(A^B)^T``, and :func:`upper_bound` offers that reading (``reading="transposed"``,
+  this project's result) and a fully proven one (``reading="rigorous"``).  On the
+  paper's random sets the printed bound usually lies above the trivial bound
+  (:attr:`UpperBound.vacuous`); :attr:`UpperBound.useful` is the smaller of the two.
+* Theorem 5 is a valid lower bound on the problem it relaxes (free poles ``x_i < 0``),
+  tight for ``M = 2`` except when ``r_l / r_j`` exceeds ``RHO_STAR`` (about 5.357) and
+  ``A(j, l)`` is the smallest of its three terms; for the neural controller itself,
+  whose poles ``-1 + D_i W`` all lie on one side of ``-1``, it is a lower bound and
+  often strictly below the infimum (see :class:`ScalarL1Bound`).
 """
 
 from __future__ import annotations
@@ -31,12 +39,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-from scipy.special import lambertw
 
 from ._validation import check_positive_int
 from .activation import logit, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
+from .l1_bound import LAMBERT_W, RHO_STAR, ScalarL1Bound, l1_error, scalar_l1_lower_bound
 from .lti import (
     HSV_RTOL,
     BalancedRealization,
@@ -51,6 +59,7 @@ from .targets import Target, as_targets, h2_norm_squared
 __all__ = [
     "LAMBERT_W",
     "RHO_STAR",
+    "READINGS",
     "parallel_system",
     "Construction",
     "UpperBound",
@@ -63,14 +72,9 @@ __all__ = [
     "l1_error",
 ]
 
-
-#: ``W_{-1}(-1/(2e))``, the Lambert W function on its lower branch (about -2.6783).
-LAMBERT_W = float(lambertw(-1.0 / (2.0 * math.e), k=-1).real)
-
-#: ``-2 W_{-1}(-1/(2e)) = e^{-(1 + W_{-1}(-1/(2e)))}`` (about 5.3566): the ratio
-#: ``r_l / r_j`` beyond which the paper's scenario b) holds for every ``r`` in
-#: ``[r_j, r_l]``, and beyond which ``A(j, l)`` is not attained (see :class:`ScalarL1Bound`).
-RHO_STAR = -2.0 * LAMBERT_W
+#: Readings of Theorem 3's ``J^B`` that :func:`upper_bound` offers: the paper's as printed
+#: (the default), and this project's two corrections (see :func:`upper_bound`).
+READINGS = ("printed", "transposed", "rigorous")
 
 
 # ---------------------------------------------------------------------------------------
@@ -140,7 +144,8 @@ class UpperBound:
     Attributes
     ----------
     value : float
-        The bound as printed: ``(J^B + sqrt(sigma_1) ||Delta C||_F)^2`` if ``R > N``,
+        The bound in the chosen :attr:`reading`; with the default ``"printed"`` it is
+        the paper's ``(J^B + sqrt(sigma_1) ||Delta C||_F)^2`` if ``R > N``,
         ``sigma_1 ||Delta C||_F^2`` if ``R <= N``.
     trivial : float
         ``sum_i ||Sigma_i^D||_H2^2``, the cost of any controller with ``C = 0``.
@@ -151,9 +156,10 @@ class UpperBound:
     sigma_1 : float
         Largest Hankel singular value (0 if every target is zero).
     J_B : float
-        ``sqrt(tr(B2^T S2 B2) + 2 N ||Sigma_aux||_inf)``; 0 if ``R <= N``.
+        ``sqrt(tr(B2^T S2 B2) + 2 N ||Sigma_aux||_inf)`` as printed; 0 if ``R <= N``.
     hinf_aux : float
-        ``||Sigma_aux||_inf``; 0 if ``R <= N``.
+        ``||Sigma_aux||_inf`` as printed, ``Sigma_aux = (A^B, B_aux, C_aux)``; 0 if
+        ``R <= N``.
     delta_C_norm : float
         ``||Delta C||_F``.
     truncation_error : float
@@ -163,6 +169,25 @@ class UpperBound:
         The proof's controller and its actual cost.
     balanced : BalancedRealization
         The balanced minimal realization of the parallel system.
+    reading : {"printed", "transposed", "rigorous"}
+        Which bound :attr:`value` holds.
+    printed : float
+        The paper's bound as printed, whatever the reading.
+    transposed : float
+        This project's reading: ``J^B`` with ``||(A^B^T, B_aux, C_aux)||_inf``.
+    rigorous : float
+        As ``transposed`` with the factor ``N`` replaced by :attr:`kappa`; proven.
+    hinf_aux_transposed : float
+        ``||((A^B)^T, B_aux, C_aux)||_inf``; 0 if ``R <= N``.
+    kappa : float
+        ``sum_k ||w_k|| ||v_k||`` over the eigenvalues of ``A11^B`` (right eigenvectors
+        ``v_k``, left ``w_k`` with ``w_k^T v_k = 1``): ``>= N``, equal to ``N`` when
+        ``A11^B`` is normal, ``inf`` when it is defective; ``N`` if ``R <= N``.
+    useful : float
+        ``min(value, trivial)``: the bound worth quoting (both are upper bounds on
+        ``min J`` wherever :attr:`value` is one).
+    vacuous : bool
+        ``value >= trivial``: the theorem says no more than the zero controller does.
     """
 
     value: float
@@ -179,6 +204,20 @@ class UpperBound:
     truncation_error: float
     construction: Construction
     balanced: BalancedRealization = field(repr=False)
+    reading: str = "printed"
+    printed: float = math.nan
+    transposed: float = math.nan
+    rigorous: float = math.nan
+    hinf_aux_transposed: float = math.nan
+    kappa: float = math.nan
+
+    @property
+    def useful(self) -> float:
+        return min(self.value, self.trivial)
+
+    @property
+    def vacuous(self) -> bool:
+        return bool(self.value >= self.trivial)
 
     def summary(self) -> dict:
         """The scalar fields, JSON-ready."""
@@ -189,6 +228,9 @@ class UpperBound:
             "truncation_error": self.truncation_error,
             "construction_cost": self.construction.cost,
             "hankel_singular_values": self.hankel_singular_values.tolist(),
+            "reading": self.reading, "printed": self.printed, "transposed": self.transposed,
+            "rigorous": self.rigorous, "hinf_aux_transposed": self.hinf_aux_transposed,
+            "kappa": self.kappa, "useful": self.useful, "vacuous": self.vacuous,
         }
 
 
@@ -218,7 +260,7 @@ def _construction(A_c, B_c, C_c, M, gain, targets) -> Construction:
     return Construction(W, B_c, C_c, D, z, bias, x_eq, float(cost), np.asarray(task))
 
 
-def upper_bound(targets, N, *, gain=0.5, rtol=HSV_RTOL) -> UpperBound:
+def upper_bound(targets, N, *, gain=0.5, rtol=HSV_RTOL, reading="printed") -> UpperBound:
     """Theorem 3: an upper bound on ``min J`` and the controller that realizes it.
 
     The parallel system ``Sigma_ext`` (:func:`parallel_system`) is brought to balanced
@@ -247,32 +289,58 @@ def upper_bound(targets, N, *, gain=0.5, rtol=HSV_RTOL) -> UpperBound:
         ``|z| < z_max``, so the construction is a valid start for :func:`mtcontrol.fit`.
     rtol : float
         Tolerance on the Hankel singular values that decides ``R``.
+    reading : {"printed", "transposed", "rigorous"}
+        Which form of ``J^B`` gives :attr:`UpperBound.value` (all three are computed):
+        the paper's as printed (default), or one of this project's corrections, with
+        ``Sigma_aux`` built on ``(A^B)^T`` and the factor ``N`` (``"transposed"``) or
+        ``kappa`` (``"rigorous"``).  They differ only when ``R > N``.
 
     Returns
     -------
     UpperBound
 
+    Raises
+    ------
+    ValueError
+        If ``N`` is not a positive integer, ``gain`` is outside (0, 1) or ``reading``
+        is unknown; or if a target is invalid (it is named).
+
     Notes
     -----
-    Implemented as printed.  Checked numerically, two parts of the argument do not hold
-    in general:
+    The printed bound is not always a bound.  Its ``J^B`` stands for the
+    balanced-truncation error ``||Sigma_ext - Sigma_ext,1||_H2``, which
+    :attr:`UpperBound.truncation_error` gives exactly, but ``(J^B)^2`` falls below it on
+    some sets (SISO ones too, where ``Delta C`` usually absorbs the deficit), and for
+    targets with several inputs or outputs the bound itself then fails: for
+    ``random_targets(1, 4, inputs=3, outputs=2, seed=906)`` and ``N = 1`` (``M = 1``,
+    ``Delta C = 0``) the optimum over every first-order controller is 0.733932, above
+    the printed bound 0.731061 (the construction costs 0.743905).
 
-    * ``(J^B)^2`` is not an upper bound on ``||Sigma_ext - Sigma_ext,1||_H2^2`` (the
-      balanced-truncation error): on random sets it is exceeded by up to a few per cent,
-      for SISO targets too (the parallel system has ``p M`` outputs).
-      :attr:`UpperBound.truncation_error` gives the exact value.
-    * The bound itself can then fail: for ``M = 1`` (``Delta C = 0``) with MIMO targets,
-      e.g. ``random_targets(1, 4, inputs=3, outputs=2, seed=906)`` with ``N = 1``, the
-      construction costs about 0.7439 against a bound of about 0.7311.  No failure was
-      found on SISO target sets.
+    The error satisfies ``||Sigma_ext - Sigma_ext,1||_H2^2 = tr(B2^T S2 B2) +
+    2 tr(C_aux E)`` with ``(A^B)^T E + E A11 = B_aux``, and
+    ``|tr(C_aux E)| <= kappa ||((A^B)^T, B_aux, C_aux)||_inf``: the H-infinity norm
+    that bounds it is that of the auxiliary system built on ``(A^B)^T``, with ``kappa``
+    the summed eigenvalue condition numbers of ``A11`` (``N`` when ``A11`` is normal
+    or ``N = 1``).  ``reading="rigorous"`` is that proven bound; ``"transposed"``
+    keeps the paper's factor ``N`` (never violated on thousands of random MIMO sets).
 
-    ``construction.cost`` is a rigorous upper bound on ``min J`` in every case, and so is
-    :attr:`UpperBound.trivial`.
+    ``construction.cost`` and :attr:`UpperBound.trivial` are rigorous upper bounds on
+    ``min J`` in every case; :attr:`UpperBound.useful` is ``min(value, trivial)`` and
+    :attr:`UpperBound.vacuous` flags a bound no smaller than the trivial one.
+
+    Examples
+    --------
+    >>> import mtcontrol
+    >>> ub = mtcontrol.upper_bound(mtcontrol.random_targets(5, 2, seed=0), N=2)
+    >>> ub.construction.cost <= ub.useful <= ub.trivial
+    True
     """
     targets = as_targets(targets)
     N = check_positive_int("N (the controller order)", N)
     if not (0.0 < gain < 1.0):
         raise InvalidInputError(f"gain must lie strictly inside (0, 1), got {gain!r}")
+    if reading not in READINGS:
+        raise InvalidInputError(f"reading must be one of {READINGS}, got {reading!r}")
     M, m, p = len(targets), targets[0].m, targets[0].p
     ext = parallel_system(targets)
     bal = balanced_realization(*ext, rtol=rtol)
@@ -284,27 +352,49 @@ def upper_bound(targets, N, *, gain=0.5, rtol=HSV_RTOL) -> UpperBound:
         S2 = np.diag(sig[N:])
         B_aux = np.vstack([np.zeros((N, N)), S2 @ A21])
         C_aux = np.hstack([np.zeros((N, N)), A12 @ S2])
+        first = float(np.trace(B2.T @ S2 @ B2))
         hinf_aux = hinf_norm(bal.A, B_aux, C_aux)
-        J_B = math.sqrt(max(float(np.trace(B2.T @ S2 @ B2)) + 2 * N * hinf_aux, 0.0))
+        hinf_t = hinf_norm(bal.A.T, B_aux, C_aux)
+        kappa = _eigen_condition_sum(A11)
         C_avg, delta_C = _block_average(C1, M, p)
         dC = float(np.linalg.norm(delta_C))
-        value = (J_B + math.sqrt(sigma_1) * dC) ** 2
+
+        def bound(factor, hinf):
+            J = math.sqrt(max(first + 2 * factor * hinf, 0.0))
+            return J, (J + math.sqrt(sigma_1) * dC) ** 2
+
+        J_B, printed = bound(N, hinf_aux)
+        transposed, rigorous = bound(N, hinf_t)[1], bound(kappa, hinf_t)[1]
         truncation = _truncation_error(bal, N)
         A_c, B_c, C_c = A11, B1, C_avg
         case = "R>N"
     else:
         C_avg, delta_C = _block_average(bal.C, M, p)
         dC = float(np.linalg.norm(delta_C))
-        value = sigma_1 * dC ** 2
-        J_B = hinf_aux = truncation = 0.0
+        printed = transposed = rigorous = sigma_1 * dC ** 2
+        J_B = hinf_aux = hinf_t = truncation = 0.0
+        kappa = float(N)
         A_c = scipy.linalg.block_diag(bal.A, -np.eye(N - R))
         B_c = np.vstack([bal.B, np.zeros((N - R, m))])
         C_c = np.hstack([C_avg, np.zeros((p, N - R))])
         case = "R<=N"
     construction = _construction(A_c, B_c, C_c, M, gain, targets)
-    return UpperBound(float(value), trivial_bound(targets), N, M, R, case, sig.copy(),
-                      sigma_1, float(J_B), float(hinf_aux), dC, float(truncation),
-                      construction, bal)
+    values = {"printed": printed, "transposed": transposed, "rigorous": rigorous}
+    return UpperBound(float(values[reading]), trivial_bound(targets), N, M, R, case,
+                      sig.copy(), sigma_1, float(J_B), float(hinf_aux), dC, float(truncation),
+                      construction, bal, reading, float(printed), float(transposed),
+                      float(rigorous), float(hinf_t), float(kappa))
+
+
+def _eigen_condition_sum(A) -> float:
+    """``sum_k ||w_k|| ||v_k||`` with ``w_k^T v_k = 1`` (inf if ``A`` is defective)."""
+    lam, V = np.linalg.eig(A)
+    try:
+        W = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return math.inf
+    kappa = float(np.sum(np.linalg.norm(V, axis=0) * np.linalg.norm(W, axis=1)))
+    return kappa if math.isfinite(kappa) and kappa < 1e12 else math.inf
 
 
 def _truncation_error(bal: BalancedRealization, N: int) -> float:
@@ -402,185 +492,3 @@ def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None, *,
     if return_details:
         return J2, sups, times
     return J2
-
-
-# ---------------------------------------------------------------------------------------
-# Theorem 5 and the L1 error J_1 of a first-order controller
-# ---------------------------------------------------------------------------------------
-
-def _scalar_targets(targets):
-    """``(a, r)`` arrays of first-order SISO targets with ``r = b c > 0``, validated."""
-    targets = as_targets(targets)
-    a, r = np.empty(len(targets)), np.empty(len(targets))
-    for i, t in enumerate(targets):
-        if (t.n, t.m, t.p) != (1, 1, 1):
-            raise InvalidInputError(
-                f"target {i}: Theorem 5 needs first-order SISO targets (n = m = p = 1); this "
-                f"one has n={t.n}, m={t.m}, p={t.p}")
-        a[i], r[i] = t.A[0, 0], t.B[0, 0] * t.C[0, 0]
-        if not r[i] > 0:
-            raise InvalidInputError(
-                f"target {i}: r = b c = {r[i]:.6g} is not positive; Theorem 5 needs "
-                "r_i = b_i c_i > 0 for every target")
-    return a, r
-
-
-def _A(j, l, a, r):
-    """The paper's ``A(j, l) = r_j/a_j - (r_l/a_j) (ln(r_l/r_j) / W_{-1}(-1/2e) + 1)``."""
-    return r[j] / a[j] - (r[l] / a[j]) * (math.log(r[l] / r[j]) / LAMBERT_W + 1.0)
-
-
-@dataclass(frozen=True)
-class ScalarL1Bound:
-    """Theorem 5 evaluated on first-order SISO targets (see :func:`scalar_l1_lower_bound`).
-
-    Attributes
-    ----------
-    value : float
-        The bound as printed, maximized over pairs:
-        ``max_{j<l} min{A(j,l), -A(l,j), -r_j/a_j}`` with the targets sorted by ``r``.
-    pair : (int, int) or None
-        Indices ``(j, l)`` (into the given targets, ``r_j <= r_l``) that attain it;
-        ``None`` when ``M = 1`` (an exact fit exists, the bound is 0).
-    terms : (float, float, float)
-        ``A(j,l)``, ``-A(l,j)``, ``-r_j/a_j`` at that pair.
-    sharp_value : float
-        The same with ``A(j,l)`` replaced by ``-r_j/a_j`` whenever
-        ``r_l >= RHO_STAR r_j``, maximized over pairs.  It is ``>= value``, is the exact
-        two-target optimum of the relaxed problem, and is a valid lower bound too.
-    sharp_pair : (int, int) or None
-
-    Notes
-    -----
-    ``A(j,l)`` is the value at ``r = r_l`` of the optimum over ``x_j``, which the proof's
-    stationary point gives only while it lies in the domain, i.e. for
-    ``r_l < RHO_STAR r_j`` (``RHO_STAR = -2 W_{-1}(-1/2e)``, about 5.357).  Beyond it the
-    optimum is the limit ``x_j -> -inf``, ``-r_j/a_j``, while ``A(j,l)`` keeps
-    decreasing (it reaches 0 at ``r_l/r_j = e^{-W}`` and is negative after): the printed
-    minimum remains a lower bound but is not attained, so the paper's equality for
-    ``M = 2`` holds only for ``r_2/r_1 < RHO_STAR`` (``sharp_value`` attains it always).
-    """
-
-    value: float
-    pair: tuple | None
-    terms: tuple
-    sharp_value: float
-    sharp_pair: tuple | None
-
-    def __float__(self) -> float:
-        return self.value
-
-
-def scalar_l1_lower_bound(targets) -> ScalarL1Bound:
-    """Theorem 5: a lower bound on ``inf J_1`` for a first-order controller (``N = 1``).
-
-    ``J_1 = sum_i ||Sigma_i^D - Sigma_i^L||_1`` (L1 norms of the impulse-response
-    errors).  For targets ``(a_i, b_i, c_i)`` with ``a_i < 0`` and ``r_i = b_i c_i > 0``,
-    sorted so that ``r_j <= r_l`` for ``j < l``, every pair gives
-    ``inf J_1 >= min{A(j,l), -A(l,j), -r_j/a_j}`` (:func:`_A`, with
-    ``W_{-1}(-1/(2e))`` = :data:`LAMBERT_W`); the bound returned is the largest over
-    pairs, as the paper suggests.
-
-    Parameters
-    ----------
-    targets : sequence
-        First-order SISO targets with ``b_i c_i > 0``.
-
-    Returns
-    -------
-    ScalarL1Bound
-        ``.value`` is the printed bound; ``.sharp_value`` its correction (see there).
-
-    Raises
-    ------
-    ValueError
-        If a target is not first-order SISO or has ``b c <= 0`` (it is named).
-    """
-    a, r = _scalar_targets(targets)
-    order = np.argsort(r, kind="stable")
-    best = (0.0, None, (0.0, 0.0, 0.0))
-    sharp = (0.0, None)
-    for jj in range(len(order)):
-        for ll in range(jj + 1, len(order)):
-            j, l = int(order[jj]), int(order[ll])
-            terms = (_A(j, l, a, r), -_A(l, j, a, r), -r[j] / a[j])
-            value = min(terms)
-            if best[1] is None or value > best[0]:
-                best = (value, (j, l), terms)
-            first = terms[0] if r[l] < RHO_STAR * r[j] else terms[2]
-            sharp_value = min(first, terms[1], terms[2])
-            if sharp[1] is None or sharp_value > sharp[0]:
-                sharp = (sharp_value, (j, l))
-    return ScalarL1Bound(float(best[0]), best[1], tuple(float(v) for v in best[2]),
-                         float(sharp[0]), sharp[1])
-
-
-def _l1_terms(r_i, a_i, r, x):
-    """``int_0^inf |r_i e^{a_i t} - r e^{x t}| dt`` in closed form, broadcasting.
-
-    The difference of two exponentials changes sign at most once, at
-    ``t* = ln(r / r_i) / (a_i - x)``; with ``F(t)`` its integral from 0, the L1 norm is
-    ``|F(t*)| + |F(inf) - F(t*)|`` when ``0 < t* < inf`` and ``|F(inf)|`` otherwise.
-    ``x >= 0`` (with ``r != 0``) gives ``inf``.
-    """
-    r_i, a_i, r, x = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (r_i, a_i, r, x)))
-    out = np.full(r_i.shape, np.inf)
-    stable = x < 0
-    zero_r = (r == 0)
-    out[zero_r] = r_i[zero_r] / -a_i[zero_r]
-    ok = stable & ~zero_r
-    ri, ai, rr, xx = r_i[ok], a_i[ok], r[ok], x[ok]
-    F_inf = ri / -ai - rr / -xx
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_star = np.log(rr / ri) / (ai - xx)
-    cross = (rr > 0) & (ai != xx) & np.isfinite(t_star) & (t_star > 0)
-    ts = np.where(cross, t_star, 0.0)
-    F_star = (ri / -ai) * -np.expm1(ai * ts) - (rr / -xx) * -np.expm1(xx * ts)
-    out[ok] = np.where(cross, np.abs(F_star) + np.abs(F_inf - F_star), np.abs(F_inf))
-    return out
-
-
-def l1_error(targets, r=None, x=None, *, per_task=False):
-    """``J_1 = sum_i int_0^inf |r_i e^{a_i t} - r e^{x_i t}| dt`` of a first-order controller.
-
-    Parameters
-    ----------
-    targets : sequence or FitResult
-        First-order SISO targets (``r_i = b_i c_i > 0``, :func:`scalar_l1_lower_bound`'s
-        class); or a :class:`mtcontrol.FitResult` with ``N = 1`` fitted to such targets,
-        whose ``r = B C`` and poles ``x_i = -1 + D_i W`` are used.
-    r : float, optional
-        ``B C`` of the controller.
-    x : (M,) array_like, optional
-        Its pole for each task, ``x_i = -1 + D_i W`` (any negative values: the relaxed
-        problem of Theorem 5).
-    per_task : bool
-        Return the ``M`` terms instead of their sum.
-
-    Returns
-    -------
-    float or (M,) ndarray
-        ``inf`` where ``x_i >= 0`` and ``r != 0``.
-    """
-    if hasattr(targets, "controller") and hasattr(targets, "targets"):
-        if r is not None or x is not None:
-            raise InvalidInputError("give either a FitResult or targets with r and x, not both")
-        result = targets
-        c = result.controller
-        if c.N != 1:
-            raise InvalidInputError(
-                f"l1_error needs a first-order controller (N = 1), got N = {c.N}")
-        targets = result.targets
-        r = float(c.B[0, 0] * c.C[0, 0])
-        x = -1.0 + np.asarray(result.D, dtype=float)[:, 0] * c.W[0, 0]
-    a, r_i = _scalar_targets(targets)
-    if r is None or x is None:
-        raise InvalidInputError("l1_error needs the controller's r = B C and its poles x")
-    r = float(r)
-    x = np.atleast_1d(np.asarray(x, dtype=float))
-    if x.shape != a.shape:
-        raise InvalidInputError(f"x must have one pole per target, shape {a.shape}, got {x.shape}")
-    if not (math.isfinite(r) and np.all(np.isfinite(x))):
-        raise InvalidInputError("r and x must be finite")
-    terms = _l1_terms(r_i, a, r, x)
-    return terms if per_task else float(np.sum(terms))
