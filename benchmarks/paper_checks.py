@@ -188,11 +188,38 @@ def direct_min(a, r, region):
     return min(best, sum(r[i] / -a[i] for i in range(2)))
 
 
+def zero_controller_costs(count_sets, seed_of):
+    """sum_i ||G_i||_H2^2 (the zero controller's cost) of M = 5 sets, set by set."""
+    out = []
+    for k in range(count_sets):
+        out.append(sum(h2sq(*mats(t)) for t in random_targets(5, 2, seed=seed_of(k))))
+    return np.array(out)
+
+
+def target_sets():
+    """Our Fig. 3 sets against the paper's: the zero controller's cost decides the scale."""
+    from mtcontrol.experiments import PAPER, protocol_tasks
+    ours = np.array([sum(h2sq(*mats(t)) for t in task.targets())
+                     for task in protocol_tasks("fig3", orders=[1])])
+    print(f"  zero controller on our 17 Fig. 3 sets: median {np.median(ours):.3g}; the paper's "
+          f"N = 1 median fitted cost is {PAPER['fig3'][1][0]:.3g}")
+    pool = zero_controller_costs(17 * 400, lambda k: 900_000 + k)
+    med = np.median(pool.reshape(-1, 17), axis=1)
+    print(f"  rss distribution: medians of the zero controller's cost over {med.size} "
+          f"independent groups of 17 sets: 95th percentile {np.percentile(med, 95):.3g}, "
+          f"largest {med.max():.3g}")
+    paper = PAPER["fig5"]
+    print(f"  Fig. 5 bound growth M = 3 -> 10: paper x{paper[10][1] / paper[3][1]:.0f}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     count = 500 if args.quick else 2500
+
+    print("Target sets (Figs. 3-5):")
+    target_sets()
 
     print("Theorem 3, the two MIMO / SIMO counterexamples (M = 1, N = 1):")
     np.random.seed(7000321)

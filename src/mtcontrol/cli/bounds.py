@@ -30,7 +30,10 @@ def register(sub) -> None:
             "  trivial        sum_i ||Sigma_i^D||_H2^2, the cost of any controller with C = 0\n"
             "  Theorem 3      upper bound on min J (balanced truncation of the parallel\n"
             "                 system to order N), with the order R of its minimal\n"
-            "                 realization, and the cost of the controller its proof builds\n"
+            "                 realization, and the cost of the controller its proof builds;\n"
+            "                 beside it this project's transposed reading (the printed\n"
+            "                 form is not a bound for some MIMO targets) and the useful\n"
+            "                 bound min(printed, trivial)\n"
             "  Theorem 4      lower bound on J_2 = sum_i sup_t ||g_i^D(t) - g_i^L(t)||_2\n"
             "  Theorem 5      lower bound on J_1 (sum of L1 impulse-response errors) of a\n"
             "                 first-order controller, for first-order SISO targets with\n"
@@ -74,7 +77,12 @@ def run(args) -> int:
     rows = [
         ["trivial bound (C = 0)", ub.trivial, "upper bound on min J"],
         ["Theorem 3 upper bound", ub.value,
-         f"R = {ub.R} ({ub.case}), J^B = {ub.J_B:.4g}, ||Delta C||_F = {ub.delta_C_norm:.4g}"],
+         f"as printed; R = {ub.R} ({ub.case}), J^B = {ub.J_B:.4g}, "
+         f"||Delta C||_F = {ub.delta_C_norm:.4g}"
+         + ("; vacuous (not below the trivial bound)" if ub.vacuous else "")],
+        ["Theorem 3, transposed reading", ub.transposed,
+         "this project's correction (the printed form fails on some MIMO targets)"],
+        ["useful upper bound", ub.useful, "min(Theorem 3 as printed, trivial bound)"],
         ["Theorem 3 construction cost", ub.construction.cost,
          "cost of the proof's controller (an upper bound on min J)"],
         ["Theorem 4 lower bound on J_2", t4, "J_2 = sum_i sup_t ||g_i^D - g_i^L||_2"],
@@ -85,7 +93,7 @@ def run(args) -> int:
         rows.append(["Theorem 5 lower bound on J_1", t5.value,
                      f"as printed, pair {t5.pair}, for N = 1 controllers"])
         rows.append(["Theorem 5, corrected (sharp)", t5.sharp_value,
-                     f"pair {t5.sharp_pair}; exact optimum when M = 2"])
+                     f"pair {t5.sharp_pair}; free-pole optimum when M = 2"])
     record = {"N": ub.N, "M": ub.M, "trivial": ub.trivial, "theorem3": ub.summary(),
               "theorem4_J2_lower_bound": t4,
               "theorem5": None if t5 is None else {
