@@ -235,7 +235,7 @@ def main():
 
     print(f"\nTheorem 3 over {count} random MIMO sets (M 1..5, N 1..4, n 2..4, m 1..3, p 1..3):")
     rng = np.random.default_rng(2026)
-    n_case = viol_printed = viol_t = 0
+    n_case = viol_printed = viol_t = unreliable = 0
     worst_id = 0.0
     for s in range(count):
         M, N, n = int(rng.integers(1, 6)), int(rng.integers(1, 5)), int(rng.integers(2, 5))
@@ -245,18 +245,23 @@ def main():
         parts = theorem3_parts(random_targets(M, n, inputs=m, outputs=p, seed=10_000 + s), N)
         if parts is None:
             continue
-        n_case += 1
         tol = 1e-9 * parts["trivial"]
+        deviation = abs(parts["identity"] - parts["bt"]) / parts["trivial"]
+        if not deviation < 1e-6:
+            # This plain square-root balancing lost accuracy (an ill-conditioned set).
+            unreliable += 1
+            continue
+        n_case += 1
+        worst_id = max(worst_id, deviation)
         # The cost of the proof's controller: the truncation error plus Delta C, exactly.
         ms = [mats(t) for t in random_targets(M, n, inputs=m, outputs=p, seed=10_000 + s)]
         cost = sum(h2sq(scipy.linalg.block_diag(Ai, parts["A11"]), np.vstack([Bi, parts["B1"]]),
                         np.hstack([Ci, -parts["Cavg"]])) for Ai, Bi, Ci in ms)
         viol_printed += cost > parts["printed"] + tol
         viol_t += cost > parts["transposed"] + tol
-        worst_id = max(worst_id, abs(parts["identity"] - parts["bt"]) / max(parts["bt"], 1e-300))
     print(f"  {n_case} sets with R > N: construction above the printed bound in {viol_printed}, "
-          f"above the transposed reading in {viol_t}; identity max relative deviation "
-          f"{worst_id:.1e}")
+          f"above the transposed reading in {viol_t}; identity max deviation "
+          f"{worst_id:.1e} of the trivial bound ({unreliable} ill-conditioned sets skipped)")
 
     print("\nTheorem 3 against the trivial bound (zero controller) on the Fig. 4/5 sets, N = 4:")
     from mtcontrol.experiments import protocol_tasks

@@ -35,7 +35,9 @@ extensions = [
 ]
 
 autosummary_generate = True
-autodoc_default_options = {"members": True, "inherited-members": False}
+# A module page documents what the module defines; names it re-exports are documented
+# where they are defined (and at the top level).
+autodoc_default_options = {"members": True, "ignore-module-all": True}
 autodoc_typehints = "none"
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
@@ -86,7 +88,7 @@ def write_api_page():
         "   :toctree: generated",
         "",
     ]
-    lines += [f"   mtcontrol.{m}" for m in MODULES]
+    lines += [f"   {m}" for m in MODULES]      # relative to the current module, mtcontrol
     text = "\n".join(lines) + "\n"
     page = HERE / "api.rst"
     if not page.exists() or page.read_text() != text:

@@ -19,47 +19,7 @@ import mtcontrol
 #: Known docstring gaps: "module.qualname" -> the parameters the docstring misses or
 #: names wrongly.  Each is an xfail(strict=True): fixing a docstring makes its test
 #: XPASS (fail), and the entry must then be removed.
-KNOWN_GAPS = {
-    "mtcontrol.controller.NeuralController.pre_activation": "missing x, d",
-    "mtcontrol.controller.NeuralController.dynamics": "missing x, u, d",
-    "mtcontrol.controller.NeuralController.output": "missing x",
-    "mtcontrol.controller.NeuralController.gains": "missing d, x_eq",
-    "mtcontrol.controller.NeuralController.linearized_matrix": "missing D",
-    "mtcontrol.controller.NeuralController.linearize": "missing d, x_eq, name",
-    "mtcontrol.controller.NeuralController.bias_for_pre_activation": "missing z",
-    "mtcontrol.controller.NeuralController.to_nlsys": "missing d, x_eq, name",
-    "mtcontrol.controller.EquilibriumInfo": "missing x, method, converged, iterations, residual",
-    "mtcontrol.targets.Target": "missing A, B, C",
-    "mtcontrol.targets.Plant": "missing A, B, C",
-    "mtcontrol.targets.as_target": "missing system, label",
-    "mtcontrol.targets.as_targets": "missing targets",
-    "mtcontrol.targets.as_plant": "missing system, label",
-    "mtcontrol.targets.h2_norm_squared": "missing target",
-    "mtcontrol.targets.to_statespace": "missing target, name",
-    "mtcontrol.io.load_targets": "missing path",
-    "mtcontrol.io.save_targets": "missing path, targets",
-    "mtcontrol.objective.task_costs": "missing W, B, C, D, targets",
-    "mtcontrol.adaptation.adapt": "missing progress",
-    "mtcontrol.results.FitResult.from_objective": "missing objective, theta, method, seed, "
-                                                  "converged, nit, history, start_time, info",
-    "mtcontrol.results.FitResult.from_dict": "missing data",
-    "mtcontrol.results._Persistent.save": "missing path",
-    "mtcontrol.results._Persistent.load": "missing path",
-    "mtcontrol.results.AdaptResult.from_dict": "missing data",
-    "mtcontrol.bounds.trivial_bound": "missing targets",
-    "mtcontrol.bounds.impulse_lower_bound": "missing targets",
-    "mtcontrol.loops.feedback_loop": "missing name",
-    "mtcontrol.loops.neural_loop": "missing plant, neural, d, D, name",
-    "mtcontrol.loops.loops": "missing result, plants, desired",
-    "mtcontrol.loops.loop_errors": "missing result, plants",
-    "mtcontrol.lti.spectral_abscissa": "missing loop",
-    "mtcontrol.simulation.nonlinear_impulse_response": "missing input",
-    "mtcontrol.simulation.simulate_switching": "missing input, rtol, atol, method",
-    "mtcontrol.activation.softplus": "missing s",
-    "mtcontrol.activation.sigmoid": "missing s",
-    "mtcontrol.activation.logit": "missing p",
-    "mtcontrol.activation.softplus_inverse": "missing y",
-}
+KNOWN_GAPS: dict = {}
 
 SKIP_PARAMS = {"self", "cls"}
 

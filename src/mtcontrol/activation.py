@@ -16,21 +16,65 @@ __all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
 
 
 def softplus(s) -> np.ndarray:
-    """``phi(s) = log(1 + exp(s))``, elementwise, without overflow."""
+    """``phi(s) = log(1 + exp(s))``, elementwise, without overflow.
+
+    Parameters
+    ----------
+    s : float or array_like
+        Pre-activations.
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``s``.
+    """
     return np.logaddexp(0.0, np.asarray(s, dtype=float))
 
 
 def sigmoid(s) -> np.ndarray:
-    """``phi_d(s) = 1 / (1 + exp(-s))``, the derivative of :func:`softplus`."""
+    """``phi_d(s) = 1 / (1 + exp(-s))``, the derivative of :func:`softplus`.
+
+    Parameters
+    ----------
+    s : float or array_like
+        Pre-activations.
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``s``.
+    """
     return expit(np.asarray(s, dtype=float))
 
 
 def logit(p) -> np.ndarray:
-    """Inverse of :func:`sigmoid`: ``log(p / (1 - p))`` for ``p`` in (0, 1)."""
+    """Inverse of :func:`sigmoid`: ``log(p / (1 - p))`` for ``p`` in (0, 1).
+
+    Parameters
+    ----------
+    p : float or array_like
+        Values in (0, 1).
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``p``.
+    """
     return _logit(np.asarray(p, dtype=float))
 
 
 def softplus_inverse(y) -> np.ndarray:
-    """Inverse of :func:`softplus` for ``y > 0``: ``y + log(1 - exp(-y))``."""
+    """Inverse of :func:`softplus` for ``y > 0``: ``y + log(1 - exp(-y))``.
+
+    Parameters
+    ----------
+    y : float or array_like
+        Positive values.
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``y``.
+    """
     y = np.asarray(y, dtype=float)
     return y + np.log(-np.expm1(-y))

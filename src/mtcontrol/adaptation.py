@@ -115,6 +115,8 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
         Iterations per run.
     z_max : float, optional
         Bound on ``|z|`` (default: the result's, or 20).
+    progress : bool
+        Show a progress bar (only on a terminal).
 
     Returns
     -------

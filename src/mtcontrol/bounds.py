@@ -235,7 +235,17 @@ class UpperBound:
 
 
 def trivial_bound(targets) -> float:
-    """``sum_i ||Sigma_i^D||_H2^2``: the cost of the controller with ``C = 0``."""
+    """``sum_i ||Sigma_i^D||_H2^2``: the cost of the controller with ``C = 0``.
+
+    Parameters
+    ----------
+    targets : sequence
+        Stable, strictly proper targets.
+
+    Returns
+    -------
+    float
+    """
     return float(sum(h2_norm_squared(t) for t in as_targets(targets)))
 
 
@@ -417,6 +427,15 @@ def impulse_lower_bound(targets) -> float:
 
     ``J_2 = sum_i sup_t ||g_i^D(t) - g_i^L(t)||_2``; the bound compares the impulse
     responses at ``t = 0`` only, where every linearization gives the same ``C B``.
+
+    Parameters
+    ----------
+    targets : sequence
+        Stable, strictly proper targets.
+
+    Returns
+    -------
+    float
     """
     targets = as_targets(targets)
     G0 = np.array([t.C @ t.B for t in targets])

@@ -32,11 +32,21 @@ _DIVERGED = 1e12
 
 @dataclass(frozen=True)
 class EquilibriumInfo:
-    """How an equilibrium was found (:meth:`NeuralController.equilibrium_info`):
-    ``x`` the equilibrium, ``method`` ``"newton"`` or ``"damped-iteration"`` (the
-    fallback, finished by Newton), ``converged`` whether plain Newton from the initial
-    guess converged, ``iterations`` the total count, ``residual`` the final
-    ``max |x - Phi(W x + d)|``."""
+    """How an equilibrium was found (:meth:`NeuralController.equilibrium_info`).
+
+    Parameters
+    ----------
+    x : (N,) ndarray
+        The equilibrium.
+    method : {"newton", "damped-iteration"}
+        ``"damped-iteration"`` is the fallback, finished by Newton.
+    converged : bool
+        Whether plain Newton from the initial guess converged.
+    iterations : int
+        The total count of iterations.
+    residual : float
+        The final ``max |x - Phi(W x + d)|``.
+    """
 
     x: np.ndarray
     method: str
@@ -120,16 +130,52 @@ class NeuralController:
         return d
 
     def pre_activation(self, x, d) -> np.ndarray:
-        """``W x + d``."""
+        """The pre-activation ``W x + d``.
+
+        Parameters
+        ----------
+        x : (N,) array_like
+            State.
+        d : (N,) ndarray
+            Bias.
+
+        Returns
+        -------
+        (N,) ndarray
+        """
         return self.W @ np.asarray(x, dtype=float) + d
 
     def dynamics(self, x, u, d) -> np.ndarray:
-        """Right-hand side ``-x + Phi(W x + d) + B u`` (paper eq. 1)."""
+        """Right-hand side ``-x + Phi(W x + d) + B u`` (paper eq. 1).
+
+        Parameters
+        ----------
+        x : (N,) array_like
+            State.
+        u : float or (m,) array_like
+            Input.
+        d : (N,) ndarray
+            Bias.
+
+        Returns
+        -------
+        (N,) ndarray
+        """
         x = np.asarray(x, dtype=float)
         return -x + softplus(self.pre_activation(x, d)) + self.B @ np.atleast_1d(u)
 
     def output(self, x) -> np.ndarray:
-        """``y = C x``."""
+        """The output ``y = C x``.
+
+        Parameters
+        ----------
+        x : (N,) array_like
+            State.
+
+        Returns
+        -------
+        (p,) ndarray
+        """
         return self.C @ np.asarray(x, dtype=float)
 
     # -- equilibria ------------------------------------------------------------------
@@ -270,20 +316,56 @@ class NeuralController:
 
     # -- linearization and Theorem 1 ---------------------------------------------------
     def gains(self, d, x_eq=None) -> np.ndarray:
-        """The diagonal of ``D = diag(phi_d(W x_eq + d))`` at the equilibrium for ``d``."""
+        """The diagonal of ``D = diag(phi_d(W x_eq + d))`` at the equilibrium for ``d``.
+
+        Parameters
+        ----------
+        d : (N,) array_like
+            Bias.
+        x_eq : (N,) array_like, optional
+            The equilibrium, if known; otherwise it is solved for (:meth:`equilibrium`).
+
+        Returns
+        -------
+        (N,) ndarray
+            Gains in (0, 1).
+        """
         d = self._bias(d)
         if x_eq is None:
             x_eq = self.equilibrium(d)
         return sigmoid(self.pre_activation(x_eq, d))
 
     def linearized_matrix(self, D) -> np.ndarray:
-        """``A_L = -I + diag(D) W`` for a gain vector ``D``."""
+        """``A_L = -I + diag(D) W`` for a gain vector ``D``.
+
+        Parameters
+        ----------
+        D : (N,) array_like
+            The diagonal of ``D``.
+
+        Returns
+        -------
+        (N, N) ndarray
+        """
         return -np.eye(self.N) + np.asarray(D, dtype=float)[:, None] * self.W
 
     def linearize(self, d, x_eq=None, name=None) -> control.StateSpace:
         """The linearization ``(-I + D W, B, C)`` about the equilibrium for ``d`` (eq. 3).
 
         It lives in deviation coordinates ``dx = x - x_eq``, ``dy = y - C x_eq``.
+
+        Parameters
+        ----------
+        d : (N,) array_like
+            Bias.
+        x_eq : (N,) array_like, optional
+            The equilibrium, if known; otherwise it is solved for (:meth:`equilibrium`).
+        name : str, optional
+            Name of the returned system.
+
+        Returns
+        -------
+        control.StateSpace
         """
         D = self.gains(d, x_eq)
         return control.ss(self.linearized_matrix(D), self.B, self.C,
@@ -317,7 +399,18 @@ class NeuralController:
         return self.bias_for_pre_activation(logit(D))
 
     def bias_for_pre_activation(self, z):
-        """Theorem 1 in the pre-activation coordinate: ``x_eq = Phi(z)``, ``d = z - W x_eq``."""
+        """Theorem 1 in the pre-activation coordinate: ``x_eq = Phi(z)``, ``d = z - W x_eq``.
+
+        Parameters
+        ----------
+        z : (N,) or (M, N) array_like
+            Pre-activations at equilibrium, ``z = W x_eq + d = logit(D)``.
+
+        Returns
+        -------
+        d, x_eq : ndarray
+            Same shape as ``z``.
+        """
         z = np.asarray(z, dtype=float)
         x_eq = softplus(z)
         return z - x_eq @ self.W.T, x_eq
@@ -330,6 +423,19 @@ class NeuralController:
         ``y - C x_eq`` (p), which is zero at rest: the desired controllers it stands in
         for have zero output at their equilibrium.  Start simulations at ``x_eq``
         (attribute ``x_eq`` of the returned system's ``params``).
+
+        Parameters
+        ----------
+        d : (N,) array_like
+            Bias.
+        x_eq : (N,) array_like, optional
+            The equilibrium, if known; otherwise it is solved for (:meth:`equilibrium`).
+        name : str, optional
+            Name of the returned system.
+
+        Returns
+        -------
+        control.NonlinearIOSystem
         """
         d = self._bias(d)
         if x_eq is None:

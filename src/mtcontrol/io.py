@@ -22,6 +22,15 @@ __all__ = ["load_targets", "load_target", "save_targets", "targets_to_json", "re
 def load_targets(path) -> list[Target]:
     """Read and validate targets from a JSON file (schema in the module docstring).
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    list of Target
+
     Raises
     ------
     ValueError
@@ -50,7 +59,20 @@ def targets_to_json(targets) -> list[dict]:
 
 
 def save_targets(path, targets) -> Path:
-    """Write targets to ``path`` in the schema that :func:`load_targets` reads."""
+    """Write targets to ``path`` in the schema that :func:`load_targets` reads.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file (written atomically).
+    targets : sequence
+        Systems as :func:`mtcontrol.as_targets` accepts them.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
     return atomic_write_text(path, dumps(targets_to_json(targets)))
 
 

@@ -81,6 +81,8 @@ def feedback_loop(plant, controller, name=None) -> control.StateSpace:
     plant : control.StateSpace or (A, B, C)
     controller : control.StateSpace, Target or (A_K, B_K, C_K)
         Strictly proper; its input is the plant output, its output the plant input.
+    name : str, optional
+        Name of the returned system.
 
     Returns
     -------
@@ -115,6 +117,24 @@ def neural_loop(plant, neural: NeuralController, d=None, *, D=None,
 
     Give either the bias ``d`` (the equilibrium is solved for, and ``D`` follows from
     it) or the gains ``D`` directly.
+
+    Parameters
+    ----------
+    plant : control.StateSpace or (A, B, C)
+        The plant.
+    neural : NeuralController
+        The network.
+    d : (N,) array_like, optional
+        Bias of the task.
+    D : (N,) array_like, optional
+        Gains of the task, instead of ``d``.
+    name : str, optional
+        Name of the returned system.
+
+    Returns
+    -------
+    control.StateSpace
+        As :func:`feedback_loop`.
     """
     if (d is None) == (D is None):
         raise InvalidInputError("give exactly one of the bias d and the gains D")
@@ -126,6 +146,15 @@ def neural_loop(plant, neural: NeuralController, d=None, *, D=None,
 
 def loops(result, plants, *, desired=True) -> list:
     """The desired and the linearized neural loops of a :class:`~mtcontrol.results.FitResult`.
+
+    Parameters
+    ----------
+    result : FitResult
+        A fit; its targets are the desired controllers.
+    plants : sequence or dict of control.StateSpace or (A, B, C)
+        One plant per task.
+    desired : bool
+        Also return each desired loop.
 
     Returns
     -------
@@ -150,6 +179,13 @@ def loop_errors(result, plants) -> dict:
     norm, and the largest pole real part of the neural loop.  Unlike
     :class:`ClosedLoopObjective`, each loop is judged on its own: an unstable loop gets
     an infinite error without hiding the others.
+
+    Parameters
+    ----------
+    result : FitResult
+        A fit; its targets are the desired controllers.
+    plants : sequence or dict of control.StateSpace or (A, B, C)
+        One plant per task.
 
     Returns
     -------

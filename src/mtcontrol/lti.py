@@ -342,7 +342,17 @@ def poles(loop) -> np.ndarray:
 
 
 def spectral_abscissa(loop) -> float:
-    """The largest real part of the loop's poles; the loop is stable iff it is < 0."""
+    """The largest real part of the loop's poles; the loop is stable iff it is < 0.
+
+    Parameters
+    ----------
+    loop : control.StateSpace or (A, B, C)
+        A system (only its state matrix is used).
+
+    Returns
+    -------
+    float
+    """
     return float(poles(loop)[0].real)
 
 

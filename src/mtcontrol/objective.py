@@ -270,5 +270,23 @@ def cost_and_gradient(W, B, C, D, targets, *, weights=None,
 
 
 def task_costs(W, B, C, D, targets) -> np.ndarray:
-    """Unweighted per-task H2 errors ``||Sigma_i^D - Sigma_i^L||_H2^2``, shape (M,)."""
+    """Unweighted per-task H2 errors ``||Sigma_i^D - Sigma_i^L||_H2^2``, shape (M,).
+
+    Parameters
+    ----------
+    W : (N, N) array_like
+        Connectivity.
+    B : (N, m) array_like
+        Input matrix.
+    C : (p, N) array_like
+        Output matrix.
+    D : (M, N) array_like
+        Row ``i`` is the diagonal of ``D_i``.
+    targets : sequence
+        The ``M`` targets.
+
+    Returns
+    -------
+    (M,) ndarray
+    """
     return evaluate_cost(W, B, C, D, targets).task_costs

@@ -80,7 +80,18 @@ class _Persistent:
         raise NotImplementedError
 
     def save(self, path) -> Path:
-        """Write :meth:`to_dict` as strict JSON, atomically (parents created)."""
+        """Write :meth:`to_dict` as strict JSON, atomically (parents created).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+        """
         return atomic_write_text(path, dumps(self.to_dict()))
 
     @classmethod
@@ -94,7 +105,13 @@ class _Persistent:
 
     @classmethod
     def load(cls, path):
-        """Read a result written by :meth:`save`; errors name the file and the field."""
+        """Read a result written by :meth:`save`; errors name the file and the field.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+        """
         data = read_json(path, cls.FORMAT.split(".")[-1])
         try:
             return cls.from_dict(data)
@@ -184,7 +201,33 @@ class FitResult(TaskViews, _Persistent):
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,
                        start_time, info=None) -> FitResult:
         """The result at the parameter vector ``theta`` of a
-        :class:`~mtcontrol.multitask_objective.MultiTaskObjective`."""
+        :class:`~mtcontrol.multitask_objective.MultiTaskObjective`.
+
+        Parameters
+        ----------
+        objective : MultiTaskObjective
+            The objective that was minimized.
+        theta : (P,) ndarray
+            The parameter vector kept.
+        method : str
+            Name of the fit method.
+        seed : int or None
+            Seed of the fit.
+        converged : bool
+            Whether the optimizer met its convergence test.
+        nit : int
+            Iterations of the kept run.
+        history : sequence of float
+            Best cost after each iteration.
+        start_time : float
+            ``time.perf_counter()`` when the fit started.
+        info : dict, optional
+            Method-specific diagnostics.
+
+        Returns
+        -------
+        FitResult
+        """
         cost, _, task = objective.evaluate_tasks(theta)
         W, B, C, z = objective.unpack(theta)
         status = 0 if converged else 1
@@ -228,7 +271,17 @@ class FitResult(TaskViews, _Persistent):
 
     @classmethod
     def from_dict(cls, data: dict) -> FitResult:
-        """The inverse of :meth:`to_dict`."""
+        """The inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        data : dict
+            As :meth:`to_dict` writes it.
+
+        Returns
+        -------
+        FitResult
+        """
         cls._check_header(data)
         return cls(
             cost=as_float(data["cost"], "cost"),
@@ -321,7 +374,17 @@ class AdaptResult(TaskViews, _Persistent):
 
     @classmethod
     def from_dict(cls, data: dict) -> AdaptResult:
-        """The inverse of :meth:`to_dict`."""
+        """The inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        data : dict
+            As :meth:`to_dict` writes it.
+
+        Returns
+        -------
+        AdaptResult
+        """
         cls._check_header(data)
         t = data["target"]
         return cls(

@@ -62,6 +62,8 @@ def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e
         Output times (from 0).
     size : float
         Impulse size; the nonlinearity shows in the response as it grows.
+    input : int
+        Which plant input the impulse enters.
     x_eq : (N,) array_like, optional
         Equilibrium for ``d`` (default: solved for by
         :meth:`~mtcontrol.controller.NeuralController.equilibrium`; pass the fit's own
@@ -255,15 +257,21 @@ def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_t
     t_end : float
     impulse : float
         Size of the impulse at the start of each segment (0: none).
+    input : int
+        Which plant input the impulses enter.
     controllers : sequence of control.StateSpace, optional
         The desired linear controllers; if given, the same experiment is run with them
         (their state carried over at the switches) for comparison.
     points : int
         Output samples per segment.
+    rtol, atol : float
+        Integrator tolerances.
     blowup : float
         The neural run stops (``diverged_at`` is set) when ``max |x_p|`` exceeds it: the
         paper gives no stability guarantee for the nonlinear loop, and a switch can
         throw it out of its basin of attraction.
+    method : str
+        A stiff method of :func:`scipy.integrate.solve_ivp`.
 
     Returns
     -------

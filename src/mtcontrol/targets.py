@@ -34,7 +34,17 @@ __all__ = [
 
 
 class Target(NamedTuple):
-    """One desired system ``(A, B, C)``: ``x' = A x + B u``, ``y = C x``."""
+    """One desired system ``(A, B, C)``: ``x' = A x + B u``, ``y = C x``.
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix.
+    B : (n, m) ndarray
+        Input matrix.
+    C : (p, n) ndarray
+        Output matrix.
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -159,22 +169,60 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
 
 
 def as_target(system, label: str = "target") -> Target:
-    """Validate one target (stable, strictly proper): :func:`as_system` with ``stable=True``."""
+    """Validate one target (stable, strictly proper): :func:`as_system` with ``stable=True``.
+
+    Parameters
+    ----------
+    system : control.StateSpace, scipy.signal.StateSpace, control.TransferFunction or (A, B, C)
+        The system.
+    label : str
+        How error messages name it.
+
+    Returns
+    -------
+    Target
+    """
     return as_system(system, label, stable=True)
 
 
 class Plant(Target):
-    """A validated plant ``(A, B, C)`` (strictly proper, continuous time, any stability)."""
+    """A validated plant ``(A, B, C)`` (strictly proper, continuous time, any stability).
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix.
+    B : (n, m) ndarray
+        Input matrix.
+    C : (p, n) ndarray
+        Output matrix.
+    """
 
 
 def as_plant(system, label: str = "plant") -> Plant:
-    """Validate a plant: like a target, but it may be unstable (that is why it is
-    controlled)."""
+    """Validate a plant: like a target, but it may be unstable (that is why it is controlled).
+
+    Parameters
+    ----------
+    system : control.StateSpace, scipy.signal.StateSpace, control.TransferFunction or (A, B, C)
+        The plant.
+    label : str
+        How error messages name it.
+
+    Returns
+    -------
+    Plant
+    """
     return Plant(*as_system(system, label, stable=False))
 
 
 def as_targets(targets: Sequence) -> list[Target]:
     """Validate a set of targets (see :func:`as_target`) with common input/output sizes.
+
+    Parameters
+    ----------
+    targets : sequence
+        Systems as :func:`as_target` accepts them (a single system is a set of one).
 
     Returns
     -------
@@ -203,7 +251,19 @@ def as_targets(targets: Sequence) -> list[Target]:
 
 
 def to_statespace(target: Target, name: str | None = None) -> control.StateSpace:
-    """A :class:`Target` as a python-control ``StateSpace`` with zero feedthrough."""
+    """A :class:`Target` as a python-control ``StateSpace`` with zero feedthrough.
+
+    Parameters
+    ----------
+    target : Target
+        The system.
+    name : str, optional
+        Name of the returned system.
+
+    Returns
+    -------
+    control.StateSpace
+    """
     return control.ss(target.A, target.B, target.C, np.zeros((target.p, target.m)), name=name)
 
 
@@ -212,6 +272,15 @@ def h2_norm_squared(target: Target) -> float:
 
     This is also the cost of approximating ``target`` by a controller whose output
     matrix is zero, the trivial value the multi-task cost must beat.
+
+    Parameters
+    ----------
+    target : Target
+        A stable system.
+
+    Returns
+    -------
+    float
     """
     return h2_squared(*as_target(target))
 
