@@ -15,7 +15,9 @@ tests/test_bounds.py.
 from __future__ import annotations
 
 import argparse
+import builtins
 import math
+import textwrap
 
 import control
 import numpy as np
@@ -23,6 +25,15 @@ import scipy.linalg
 from scipy.optimize import minimize_scalar
 
 from mtcontrol import random_targets
+
+
+def print(*parts):
+    """Print wrapped to 88 columns, continuation lines indented under the first."""
+    text = " ".join(str(p) for p in parts)
+    for line in text.split("\n"):
+        indent = " " * (len(line) - len(line.lstrip()))
+        builtins.print(textwrap.fill(line, 88, subsequent_indent=indent + "  ")
+                       if line.strip() else "")
 
 
 def mats(t):

@@ -9,6 +9,7 @@ Two pages are written here, before the build, so that they never go stale:
   output is missing or older than the script or the package.
 """
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -33,11 +34,17 @@ extensions = [
     "sphinx.ext.viewcode",
     "numpydoc",
 ]
+# MathJax from the docs extra, so that the pages' equations render without a network;
+# without it Sphinx loads MathJax from its CDN.
+if importlib.util.find_spec("sphinx-mathjax-offline") is not None:
+    extensions.append("sphinx-mathjax-offline")
 
 autosummary_generate = True
 # A module page documents what the module defines; names it re-exports are documented
 # where they are defined (and at the top level).
-autodoc_default_options = {"members": True, "ignore-module-all": True}
+autodoc_default_options = {"members": True, "ignore-module-all": True,
+                           # re-exported by mtcontrol.objective, documented at the top
+                           "exclude-members": "NotHurwitzError"}
 autodoc_typehints = "none"
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
@@ -49,9 +56,7 @@ exclude_patterns = ["_build", "_generated/*.txt"]
 html_theme = "alabaster"
 html_static_path = []
 html_theme_options = {"description": "One neural controller, many linear tasks",
-                      "fixed_sidebar": True, "page_width": "1100px"}
-# MathJax is loaded from its CDN by default; the pages read fine without it.
-suppress_warnings = []
+                      "fixed_sidebar": True, "page_width": "1240px"}
 
 # The submodules documented beside the top-level names (their own __all__).
 MODULES = ["activation", "lti", "targets", "io", "controller", "objective",
