@@ -3,8 +3,8 @@
 The target sets and fit seeds are those of ``mtcontrol reproduce`` (the ``fig3``
 protocol of :mod:`mtcontrol.experiments`, base seed 0).  For every N it prints the
 median and quartiles (MATLAB's ``prctile`` convention, as the paper's box plots) of the
-final cost over the sets beside the paper's (SPEC section 6), and whether our median is
-at or below the paper's.  Run::
+final cost over the sets beside the paper's (``mtcontrol.experiments.PAPER``), and
+whether our median is at or below the paper's.  Run::
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/fig3_protocol.py [--sets 17] [--json out.json]
 """

@@ -1,6 +1,6 @@
 """Fit quality and speed: the default ``mtcontrol.fit`` against the naive multistart.
 
-For each (M, N) and each seeded random target set (SPEC section 5: ``random_targets``,
+For each (M, N) and each seeded random target set (``random_targets``,
 SISO, n = 2), runs
 
 * the naive baseline (``benchmarks/naive.py``): best of 20 ``scipy.optimize.minimize``
@@ -9,7 +9,7 @@ SISO, n = 2), runs
 
 one after the other in this process, and prints both costs, both wall times and their
 ratios: ``q = cost(fit) / cost(naive)`` and ``t = time(fit) / time(naive)``.  The bar
-(issue 4): per (M, N), median q <= 1, 90th percentile of q <= 1.5, median t <= 1/20.
+(the project's target): per (M, N), median q <= 1, 90th percentile of q <= 1.5, median t <= 1/20.
 
 Then a throughput benchmark: cost-and-gradient evaluations per second for M = 5, N = 4
 and 32 parameter sets, one batched ``MultiTaskObjective.evaluate`` call against a loop

@@ -91,7 +91,7 @@ def test_each_fig4_set_is_the_first_M_of_ten_targets():
 
 
 def test_the_paper_numbers_match_the_spec():
-    # SPEC section 6 rounds them to three digits.
+    # The paper's figure values, rounded to three digits.
     spec3 = {1: (451, 36.1, 983), 4: (0.291, 0.177, 1.12), 8: (0.00457, 0.00426, 0.0107)}
     spec4 = {3: (0.0153, 0.00539, 0.146), 10: (27.0, 2.79, 192)}
     spec5 = {3: (0.770, 582), 10: (236, 179100)}

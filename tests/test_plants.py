@@ -1,4 +1,4 @@
-"""The Fig. 2 plants and their LQG controllers (SPEC section 4)."""
+"""The Fig. 2 plants and their LQG controllers."""
 
 import control
 import numpy as np
@@ -12,8 +12,8 @@ from mtcontrol.plants import (
     lqg_controller,
 )
 
-# SPEC section 4: LQG controller poles.
-SPEC_POLES = {
+# The LQG controller poles, as recorded in the documentation's notes on the paper.
+RECORDED_POLES = {
     "aircraft": [-2.737, -526.31],
     "pendulum": [-13.18, -40.16],
     "pendulum_friction": [-12.58, -40.35],
@@ -45,7 +45,7 @@ def test_plant_matrices_match_spec():
 def test_lqg_poles_match_spec(name):
     K = benchmark_controllers()[name]
     poles = np.sort(np.linalg.eigvals(K.A).real)
-    np.testing.assert_allclose(poles, np.sort(SPEC_POLES[name]), rtol=1e-3)
+    np.testing.assert_allclose(poles, np.sort(RECORDED_POLES[name]), rtol=1e-3)
     assert np.all(np.linalg.eigvals(K.A).real < 0)
 
 
