@@ -56,7 +56,7 @@ exclude_patterns = ["_build", "_generated/*.txt"]
 html_theme = "alabaster"
 html_static_path = []
 html_theme_options = {"description": "One neural controller, many linear tasks",
-                      "fixed_sidebar": True, "page_width": "1240px"}
+                      "fixed_sidebar": True, "page_width": "1100px"}
 
 # The submodules documented beside the top-level names (their own __all__).
 MODULES = ["activation", "lti", "targets", "io", "controller", "objective",
