@@ -211,3 +211,14 @@ def test_theorem5_is_not_the_neural_controllers_infimum():
     neural = min_J1(a, r, NEURAL)
     assert neural == pytest.approx(0.16434, abs=1e-4)
     assert neural > 8 * b.value
+
+
+def test_upper_bound_readings_are_named_and_checked():
+    targets = random_targets(3, 2, seed=1)
+    values = {r: upper_bound(targets, 1, reading=r) for r in ("printed", "transposed",
+                                                               "rigorous")}
+    for reading, ub in values.items():
+        assert ub.reading == reading and ub.value == getattr(ub, reading)
+        assert ub.summary()["useful"] == min(ub.value, ub.trivial)
+    with pytest.raises(ValueError, match="reading must be one of"):
+        upper_bound(targets, 1, reading="transpose")
