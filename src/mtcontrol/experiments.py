@@ -290,9 +290,10 @@ def mean_summary(rows) -> list[dict]:
     -------
     list of dict
         Keys ``M``, ``sets``, ``cost`` and ``bound`` (the means), ``bound_above`` (the
-        number of sets whose bound is at least their fitted cost: the bound is
-        constructive, so this should be every set) and ``paper`` (``(cost, bound)`` or
-        ``None``).
+        number of sets whose bound is at least their fitted cost; the fit starts from
+        the bound's own construction, and on these sets the printed bound is mostly
+        above the zero controller's cost too, so this is expected of every set and
+        says little about the bound) and ``paper`` (``(cost, bound)`` or ``None``).
 
     Raises
     ------
