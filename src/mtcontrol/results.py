@@ -82,7 +82,18 @@ class _Persistent:
         raise NotImplementedError
 
     def save(self, path) -> Path:
-        """Write :meth:`to_dict` as strict JSON, atomically (parents created)."""
+        """Write :meth:`to_dict` as strict JSON, atomically (parents created).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+        """
         return atomic_write_text(path, dumps(self.to_dict()))
 
     @classmethod
@@ -101,7 +112,13 @@ class _Persistent:
     @classmethod
     def load(cls, path):
         """Read a result written by :meth:`save`; errors name the file and the field
-        (see :meth:`from_dict` for what is checked)."""
+        (see :meth:`from_dict` for what is checked).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+        """
         data = read_json(path, cls.FORMAT.split(".")[-1])
         try:
             return cls.from_dict(data)
@@ -179,7 +196,33 @@ class FitResult(TaskViews, _Persistent):
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,
                        start_time, info=None) -> FitResult:
         """The result at the parameter vector ``theta`` of a
-        :class:`~mtcontrol.multitask_objective.MultiTaskObjective`."""
+        :class:`~mtcontrol.multitask_objective.MultiTaskObjective`.
+
+        Parameters
+        ----------
+        objective : MultiTaskObjective
+            The objective that was minimized.
+        theta : (P,) ndarray
+            The parameter vector kept.
+        method : str
+            Name of the fit method.
+        seed : int or None
+            Seed of the fit.
+        converged : bool
+            Whether the optimizer met its convergence test.
+        nit : int
+            Iterations of the kept run.
+        history : sequence of float
+            Best cost after each iteration.
+        start_time : float
+            ``time.perf_counter()`` when the fit started.
+        info : dict, optional
+            Method-specific diagnostics.
+
+        Returns
+        -------
+        FitResult
+        """
         _, _, task = objective.evaluate_tasks(theta)
         # Rounding can leave an H2 error a few ulps below zero (-3e-12 for a target the
         # controller matches): reported errors are clipped at 0, and the cost is the
@@ -239,6 +282,15 @@ class FitResult(TaskViews, _Persistent):
         Every field is checked for presence, type and shape, then for consistency: every
         linearization must be Hurwitz and ``cost`` and ``task_costs`` must be what the
         stored controller gives (recomputed); errors name the field.
+
+        Parameters
+        ----------
+        data : dict
+            As :meth:`to_dict` writes it.
+
+        Returns
+        -------
+        FitResult
         """
         cls._check_header(data)
         fields = fit_fields(data)
@@ -326,7 +378,17 @@ class AdaptResult(TaskViews, _Persistent):
     @classmethod
     def from_dict(cls, data: dict) -> AdaptResult:
         """The inverse of :meth:`to_dict`, trusting nothing: fields are checked as in
-        :meth:`FitResult.from_dict` and ``h2_error`` and ``trivial`` are recomputed."""
+        :meth:`FitResult.from_dict` and ``h2_error`` and ``trivial`` are recomputed.
+
+        Parameters
+        ----------
+        data : dict
+            As :meth:`to_dict` writes it.
+
+        Returns
+        -------
+        AdaptResult
+        """
         cls._check_header(data)
         fields = adapt_fields(data)
         result = cls(controller=NeuralController(fields.pop("W"), fields.pop("B"),
