@@ -157,11 +157,15 @@ def test_the_module_import_graph_has_no_cycle():
 
 
 def test_optimize_imports_nothing_from_the_package():
-    found = [(node.lineno, mods) for node, mods, _, _ in IMPORTS["mtcontrol.optimize"]]
-    assert not found, found
-    relative = [n.lineno for n in ast.walk(TREES["mtcontrol.optimize"])
-                if isinstance(n, ast.ImportFrom) and n.level]
-    assert not relative, relative
+    # The optimizers are problem-agnostic: optimize and its helper _trust_region (split
+    # off for length) import nothing from the package but each other, one way.
+    allowed = {"mtcontrol.optimize": {"mtcontrol._trust_region"}, "mtcontrol._trust_region": set()}
+    for name, ok in allowed.items():
+        found = [(node.lineno, mods) for node, mods, _, _ in IMPORTS[name] if set(mods) - ok]
+        assert not found, (name, found)
+        relative = [n.lineno for n in ast.walk(TREES[name])
+                    if isinstance(n, ast.ImportFrom) and n.level]
+        assert not relative, (name, relative)
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))

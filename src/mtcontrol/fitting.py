@@ -34,6 +34,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ._defaults import Z_MAX
 from ._progress import progress_callback
@@ -194,12 +195,16 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         x0 = np.vstack([x0, extra])
 
     info = {"restarts": restarts, "maxiter": maxiter}
-    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
+    # One BLAS thread: the matrices are small, and threads only add contention (measured
+    # on a loaded 2-core machine: 29-64 s against 2.8 s for one (M, N) = (10, 8) fit).
+    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback, \
+            threadpool_limits(limits=1, user_api="blas"):
         if method == "multistart":
             schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), N))
             view = SinhCoordinates(objective)
             run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
-                                     prune=schedule, scaled=False, callback=callback)
+                                     prune=schedule, scaled=False, arrow=objective.arrow,
+                                     callback=callback)
             info["schedule"] = schedule
             x_best_all = view.to_theta(run.x)
         elif method == "bfgs":

@@ -20,7 +20,8 @@ from .activation import sigmoid
 from .exceptions import InvalidInputError
 from .objective import prepare_targets, resolve_weights
 
-__all__ = ["MultiTaskObjective", "EIG_COND_LIMIT", "PARAMETER_LIMIT", "CONSISTENCY_TOL"]
+__all__ = ["MultiTaskObjective", "EIG_COND_LIMIT", "PARAMETER_LIMIT", "CONSISTENCY_TOL",
+           "CHUNK_ENTRIES"]
 
 
 #: Eigenvector matrices whose Frobenius condition number ``||V||_F ||V^-1||_F`` exceeds
@@ -36,6 +37,14 @@ PARAMETER_LIMIT = 1e100
 #: Relative tolerance of the consistency test on each task's H2 terms (see
 #: :meth:`MultiTaskObjective.evaluate`).
 CONSISTENCY_TOL = 1e-9
+
+
+#: :meth:`MultiTaskObjective.evaluate` works through a batch in chunks of at most this
+#: many entries ``K * M * N^2`` of the linearizations: its temporaries (eigenvector
+#: matrices, their inverses, the Gramian factors) take about 15 such arrays, so a chunk
+#: needs about 120 MiB whatever the batch (a finite-difference Hessian of a large fit
+#: sends thousands of vectors at once).
+CHUNK_ENTRIES = 2 ** 20
 
 
 def _eig_with_inverse(A):
@@ -208,6 +217,10 @@ class MultiTaskObjective:
         self._split = np.cumsum(self._sizes)[:-1]
         self._groups, self._slow_tasks = self._modal_groups()
         self._h2 = np.array([t.h2_squared for t in self.targets])
+        #: The Hessian's structure, ``(shared, block)``: ``W``, ``B``, ``C`` enter every
+        #: task, each task's ``zeta_i`` only its own term, so the Hessian is an arrow
+        #: (:class:`mtcontrol.optimize.Arrow`).
+        self.arrow = (self.n_params - M * N, N)
 
     def _modal_groups(self):
         """Targets with well-conditioned eigenbases as :class:`_ModalGroup` s (one per
@@ -297,10 +310,17 @@ class MultiTaskObjective:
         if thetas.shape[-1] != self.n_params:
             raise InvalidInputError(f"parameter vectors must have length {self.n_params}, "
                              f"got {thetas.shape[-1]}")
-        costs, grads, task = self._evaluate(thetas)
-        if single:
-            return costs[0], grads[0], task[0]
-        return costs, grads, task
+        out = self._chunked(thetas)
+        return tuple(a[0] for a in out) if single else out
+
+    def _chunked(self, thetas):
+        """:meth:`_evaluate` in chunks of at most :data:`CHUNK_ENTRIES` entries."""
+        rows = max(1, CHUNK_ENTRIES // (self.M * self.N * self.N))
+        if len(thetas) <= rows:
+            return self._evaluate(thetas)
+        parts = [self._evaluate(thetas[i:i + rows])
+                 for i in range(0, len(thetas), rows)]
+        return tuple(np.concatenate(a) for a in zip(*parts))
 
     # Names of mtcontrol 0.1.0, kept for one release.
     def pre_activation(self, zeta):

@@ -26,9 +26,12 @@ from scipy.linalg.lapack import dpotrf as potrf
 from scipy.linalg.lapack import dpotrs as potrs
 from scipy.linalg.lapack import dtrtrs as trtrs
 
+from mtcontrol._trust_region import SOLVERS, Arrow, ArrowModel, choose_solver
+
 __all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
            "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
-           "CHOLESKY_MIN_PARAMS", "SinhCoordinates"]
+           "CHOLESKY_MIN_PARAMS", "SinhCoordinates", "Arrow", "SOLVERS",
+           "choose_solver"]
 
 
 @dataclass
@@ -335,9 +338,42 @@ def _subproblem_steps(Hs, gs, delta, shift, idx):
     return pt, predicted
 
 
+class _DenseModel:
+    """Dense model Hessians (K, P, P) of :func:`batch_trust_region`'s runs; the interface
+    of :class:`mtcontrol._trust_region.ArrowModel`."""
+
+    def __init__(self, K, P):
+        self.H = np.zeros((K, P, P))
+
+    def refresh(self, objective, rows, x, g, *, initial=False):
+        H, ok = fd_hessian(objective, x, g)
+        if initial:
+            H[~ok] = np.eye(x.shape[1])
+            ok[:] = True
+        self.H[rows[ok]] = H[ok]
+
+    @property
+    def full(self):
+        return np.zeros(len(self.H), dtype=bool)
+
+    def times(self, rows, v):
+        return np.einsum("kpq,kq->kp", self.H[rows], v)
+
+    def update(self, rows, step, y):
+        # SR1: H += r r^T / (r.s), r = y - H s, skipped where |r.s| is tiny.
+        r = y - self.times(rows, step)
+        den = np.einsum("kp,kp->k", r, step)
+        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
+        self.H[rows[upd]] += r[upd, :, None] * r[upd, None, :] / den[upd, None, None]
+
+    def steps(self, rows, gs, sc, delta, shift):
+        Hs = self.H[rows] * sc[:, :, None] * sc[:, None, :]
+        return _subproblem_steps(Hs, gs, delta, shift, rows)
+
+
 def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
                        gtol=1e-10, ftol=1e-12, patience=100, prune=(), scaled=True,
-                       callback=None):
+                       arrow=None, solver="auto", callback=None):
     """Trust-region quasi-Newton (SR1) method for a batch of starts in lock step.
 
     The model Hessian of each run starts as a finite-difference Hessian
@@ -377,6 +413,22 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         ``k`` lowest-cost ones still running (pruned runs are not ``converged``).
     scaled : bool
         Measure the region in ``p / (1 + |x|)`` (default) or in plain ``p``.
+    arrow : (int, int) or Arrow, optional
+        ``(shared, block)``: the Hessian is an arrow (:class:`Arrow`: the first
+        ``shared`` parameters coupled to all, then blocks of ``block`` coupled only to
+        them), as for any sum of terms ``f_i(shared, block_i)``.  The model Hessians
+        then keep only these blocks, their finite differences take ``shared + block``
+        gradients instead of ``P``, and the subproblems can be solved on the structure.
+    solver : {"auto", "dense", "arrow", "cg"}
+        The subproblem solver.  ``"dense"``: dense models, Cholesky-based More-Sorensen
+        iterations (eigendecomposition below ``CHOLESKY_MIN_PARAMS`` parameters);
+        ``"arrow"``: the same iteration on block factorizations with a Schur complement
+        on the shared block (cost linear in the number of blocks); ``"cg"``: Steihaug's
+        truncated conjugate gradients, which use only products with the arrow model.
+        ``"auto"`` (:func:`choose_solver`): dense without ``arrow``, below 120
+        parameters or where a structured factorization would not save half the work of
+        a dense one; ``"arrow"`` where it would (many blocks, a small shared block);
+        ``"cg"`` from 1000 shared parameters on.
     callback : callable, optional
         ``callback(iteration, costs)`` after each iteration.
 
@@ -387,9 +439,17 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     x = np.array(x0, dtype=float)
     K, P = x.shape
     prune = dict(prune)
+    if arrow is not None and not isinstance(arrow, Arrow):
+        arrow = Arrow(*arrow)
+    if solver == "auto":
+        solver = choose_solver(P, arrow)
+    if solver not in SOLVERS or (solver != "dense" and arrow is None):
+        raise ValueError(f"solver {solver!r}: expected 'auto' or one of {SOLVERS} "
+                         "(the last two need an arrow structure)")
     f, g = _evaluate_starts(objective, x)
-    H, ok = fd_hessian(objective, x, g)
-    H[~ok] = np.eye(P)
+    model = (_DenseModel(K, P) if solver == "dense"
+             else ArrowModel(arrow, K, P, solver, rank=hessian_every or 50))
+    model.refresh(objective, np.arange(K), x, g, initial=True)
     delta = np.full(K, float(delta0))
     active = np.ones(K, dtype=bool)
     converged = np.zeros(K, dtype=bool)
@@ -402,10 +462,9 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        xa, ga, Ha = x[idx], g[idx], H[idx]
+        xa, ga = x[idx], g[idx]
         sc = 1.0 + np.abs(xa) if scaled else np.ones_like(xa)
-        Hs, gs = Ha * sc[:, :, None] * sc[:, None, :], ga * sc
-        pt, predicted = _subproblem_steps(Hs, gs, delta[idx], shift, idx)
+        pt, predicted = model.steps(idx, ga * sc, sc, delta[idx], shift)
         step = pt * sc
         ft, gt = objective.evaluate(xa + step)
         finite = np.isfinite(ft)
@@ -415,14 +474,8 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         delta[idx] = np.where(rho < 0.25, 0.25 * norm,
                               np.where((rho > 0.75) & (norm > 0.8 * delta[idx]),
                                        2.0 * delta[idx], delta[idx]))
-        # SR1: H += r r^T / (r.s), r = y - H s, skipped where |r.s| is tiny.
-        y = np.where(finite[:, None], gt, ga) - ga
-        r = y - np.einsum("kpq,kq->kp", Ha, step)
-        den = np.einsum("kp,kp->k", r, step)
-        upd = finite & (np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1)
-                        * np.linalg.norm(step, axis=1))
-        Ha[upd] += r[upd, :, None] * r[upd, None, :] / den[upd, None, None]
-        H[idx] = Ha
+        if finite.any():  # SR1 from every trial with a finite gradient, accepted or not
+            model.update(idx[finite], step[finite], gt[finite] - ga[finite])
         accept = rho > 1e-4
         acc = idx[accept]
         x[acc] = xa[accept] + step[accept]
@@ -430,12 +483,12 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         g[acc] = gt[accept]
         nit[acc] += 1
         since_hessian[idx] += 1
-        if hessian_every:
-            due = idx[since_hessian[idx] >= hessian_every]
-            if due.size:
-                Hd, ok = fd_hessian(objective, x[due], g[due])
-                H[due[ok]] = Hd[ok]
-                since_hessian[due] = 0
+        # (A structured model also refreshes when its rank-one terms are used up.)
+        due = idx[((since_hessian[idx] >= hessian_every) if hessian_every else False)
+                  | model.full[idx]]
+        if due.size:
+            model.refresh(objective, due, x[due], g[due])
+            since_hessian[due] = 0
         gnorm = np.linalg.norm(g, axis=1)
         done = active & ((gnorm <= gtol * (1 + np.abs(f))) | (delta < 1e-12))
         converged |= done
