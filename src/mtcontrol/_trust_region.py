@@ -51,6 +51,9 @@ ARROW_OVERHEAD = 1e6
 #: (whose cost the ``shared x shared`` block then dominates on either path).
 CG_MIN_SHARED = 1000
 
+#: Conjugate-gradient iterations per subproblem at most (Steihaug's method).
+CG_MAXITER = 200
+
 @dataclass(frozen=True)
 class Arrow:
     """An arrow structure: ``shared`` leading parameters, then blocks of ``block``."""
