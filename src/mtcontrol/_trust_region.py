@@ -33,8 +33,8 @@ from scipy.linalg.lapack import dpotrf as potrf
 from scipy.linalg.lapack import dpotrs as potrs
 
 __all__ = ["Arrow", "ArrowModel", "SOLVERS", "ARROW_MIN_PARAMS", "ARROW_OVERHEAD",
-           "CG_MIN_SHARED", "CG_MAXITER", "choose_solver", "arrow_fd_hessian", "ArrowFactor",
-           "arrow_step_cholesky", "steihaug_step"]
+           "CG_MIN_SHARED", "CG_MAXITER", "choose_solver", "arrow_fd_hessian",
+           "arrow_to_dense", "ArrowFactor", "arrow_step_cholesky", "steihaug_step"]
 
 #: Subproblem solvers of :func:`mtcontrol.optimize.batch_trust_region`.
 SOLVERS = ("dense", "arrow", "cg")
@@ -150,6 +150,19 @@ def arrow_fd_hessian(objective, x, g, arrow, *, rel=1e-6):
     bb = colour.transpose(0, 2, 3, 1)                                             # [r, i, a, c]
     return (0.5 * (ss + np.swapaxes(ss, 1, 2)), np.ascontiguousarray(bs),
             0.5 * (bb + np.swapaxes(bb, 2, 3)), ~bad.any(axis=1))
+
+
+def arrow_to_dense(ss, bs, bb):
+    """The dense (R, P, P) matrices of arrows given by their blocks (R, ...)."""
+    R, nb, b, s = bs.shape
+    H = np.zeros((R, s + nb * b, s + nb * b))
+    H[:, :s, :s] = ss
+    H[:, s:, :s] = bs.reshape(R, nb * b, s)
+    H[:, :s, s:] = np.swapaxes(H[:, s:, :s], 1, 2)
+    for i in range(nb):
+        sl = slice(s + i * b, s + (i + 1) * b)
+        H[:, sl, sl] = bb[:, i]
+    return H
 
 
 class ArrowFactor:

@@ -11,7 +11,10 @@ and returns a :class:`~mtcontrol.results.FitResult`.  Three methods (:data:`METH
     method (:func:`~mtcontrol.optimize.batch_trust_region`) with periodic
     finite-difference Hessians, in the coordinates ``arcsinh(theta)``
     (:class:`~mtcontrol.optimize.SinhCoordinates`), pruned by successive halving to the
-    2 best, which run on to ``maxiter``.  The problem is strongly non-convex and its
+    2 best, which run on to ``maxiter``.  The optimizer is told the Hessian's arrow
+    structure (``MultiTaskObjective.arrow``: ``W``, ``B``, ``C`` shared, one block per
+    task) and picks its subproblem solver by size
+    (:func:`~mtcontrol.optimize.choose_solver`).  The problem is strongly non-convex and its
     good minima lie far out (fast neurons, saturated gains), along valleys in which
     parameters grow by orders of magnitude; on random target sets this finds lower
     costs than 20 BFGS runs of 3000 iterations in a small fraction of their time

@@ -26,7 +26,15 @@ from scipy.linalg.lapack import dpotrf as potrf
 from scipy.linalg.lapack import dpotrs as potrs
 from scipy.linalg.lapack import dtrtrs as trtrs
 
-from mtcontrol._trust_region import SOLVERS, Arrow, ArrowModel, choose_solver
+from mtcontrol._trust_region import (
+    ARROW_MIN_PARAMS,
+    SOLVERS,
+    Arrow,
+    ArrowModel,
+    arrow_fd_hessian,
+    arrow_to_dense,
+    choose_solver,
+)
 
 __all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
            "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
@@ -340,13 +348,19 @@ def _subproblem_steps(Hs, gs, delta, shift, idx):
 
 class _DenseModel:
     """Dense model Hessians (K, P, P) of :func:`batch_trust_region`'s runs; the interface
-    of :class:`mtcontrol._trust_region.ArrowModel`."""
+    of :class:`mtcontrol._trust_region.ArrowModel`.  Given an arrow structure, their
+    finite differences take ``s + b`` gradients instead of ``P``."""
 
-    def __init__(self, K, P):
+    def __init__(self, K, P, arrow=None):
         self.H = np.zeros((K, P, P))
+        self.arrow = arrow
 
     def refresh(self, objective, rows, x, g, *, initial=False):
-        H, ok = fd_hessian(objective, x, g)
+        if self.arrow is None:
+            H, ok = fd_hessian(objective, x, g)
+        else:
+            ss, bs, bb, ok = arrow_fd_hessian(objective, x, g, self.arrow)
+            H = arrow_to_dense(ss, bs, bb)
         if initial:
             H[~ok] = np.eye(x.shape[1])
             ok[:] = True
@@ -417,8 +431,9 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         ``(shared, block)``: the Hessian is an arrow (:class:`Arrow`: the first
         ``shared`` parameters coupled to all, then blocks of ``block`` coupled only to
         them), as for any sum of terms ``f_i(shared, block_i)``.  The model Hessians
-        then keep only these blocks, their finite differences take ``shared + block``
-        gradients instead of ``P``, and the subproblems can be solved on the structure.
+        then take their finite differences in ``shared + block`` gradients instead of
+        ``P`` (from ``ARROW_MIN_PARAMS`` parameters on), and the structured solvers keep
+        only these blocks and solve the subproblems on them.
     solver : {"auto", "dense", "arrow", "cg"}
         The subproblem solver.  ``"dense"``: dense models, Cholesky-based More-Sorensen
         iterations (eigendecomposition below ``CHOLESKY_MIN_PARAMS`` parameters);
@@ -447,8 +462,10 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         raise ValueError(f"solver {solver!r}: expected 'auto' or one of {SOLVERS} "
                          "(the last two need an arrow structure)")
     f, g = _evaluate_starts(objective, x)
-    model = (_DenseModel(K, P) if solver == "dense"
-             else ArrowModel(arrow, K, P, solver, rank=hessian_every or 50))
+    if solver != "dense":
+        model = ArrowModel(arrow, K, P, solver, rank=hessian_every or 50)
+    else:  # (below ARROW_MIN_PARAMS the plain differences: the path the budgets were tuned on)
+        model = _DenseModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None)
     model.refresh(objective, np.arange(K), x, g, initial=True)
     delta = np.full(K, float(delta0))
     active = np.ones(K, dtype=bool)

@@ -106,8 +106,11 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
 #: no limit).  Small controllers have genuine local minima and cheap iterations, so many
 #: starts pay; larger ones need long runs into far-out valleys (the final cost falls
 #: much faster than linearly with the iterations of the surviving runs) while an
-#: iteration costs ``O(P^3)`` per run (``P`` parameters), so few starts and long runs
-#: pay.  The rows for (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
+#: iteration costs up to ``O(P^3)`` per run (``P`` parameters), so few starts and long
+#: runs pay.  The last row holds for every larger size: a fit's cost then grows with
+#: that of an iteration alone (``benchmarks/RESULTS.md``, "Scaling"; checked at sizes
+#: up to (M, N) = (1000, 128) in ``tests/test_trust_region.py``).  The rows for
+#: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
 #: target sets so that a fit takes at most about 1/20 of the naive multistart's time
 #: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
 BUDGETS = (
