@@ -129,12 +129,12 @@ def grid(Ms, Ns, limit, log=print):
     return {"rows": rows, "skipped": skipped, "exponents": exps}
 
 
-def naive(configs, sets, restarts=8, maxiter=3000, log=print):
+def naive(configs, sets, restarts=8, maxiter=3000, first=0, log=print):
     rows = []
     log(f"{'M':>2} {'N':>2} {'set':>3}  {'naive best':>11} {'fit':>11} {'q':>7}  "
         f"{'naive s':>8} {'fit s':>7} {'t':>7}")
     for M, N in configs:
-        for j in range(sets):
+        for j in range(first, first + sets):
             targets = as_targets(random_targets(M, seed=SET_SEED_BASE + j))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # SciPy's near-singular Lyapunov notes
@@ -175,6 +175,8 @@ def main(argv=None):
     g.add_argument("--json", metavar="PATH")
     n = sub.add_parser("naive", help="default fit against the best of 8 naive BFGS runs")
     n.add_argument("--sets", type=int, default=3)
+    n.add_argument("--first-set", type=int, default=0,
+                   help="index j of the first set (seed 100 + j)")
     n.add_argument("--configs", default=",".join(f"{M}x{N}" for M, N in NAIVE_CONFIGS))
     n.add_argument("--json", metavar="PATH")
     c = sub.add_parser("cell", help="one grid cell as JSON (used by grid)")
@@ -191,7 +193,7 @@ def main(argv=None):
                       args.cell_seconds)
     else:
         configs = [tuple(int(v) for v in c.split("x")) for c in args.configs.split(",")]
-        report = naive(configs, args.sets)
+        report = naive(configs, args.sets, first=args.first_set)
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))

@@ -113,13 +113,18 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
 #: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
 #: target sets so that a fit takes at most about 1/20 of the naive multistart's time
 #: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
+#: The last row (``N > 6``, ``M > 8``) was set at (10, 8) against the best of 8 naive
+#: BFGS runs (``benchmarks/scaling.py``): there 4 x 400 reached costs 30-500 times
+#: below the naive ones in 1/10 of their time, 2 x 200 costs 3-10 times below in about
+#: 1/20, and 2 x 120 missed the naive cost on 2 of 3 sets.
 BUDGETS = (
     (2, None, 32, 600),
     (4, 6, 8, 600),
     (4, 8, 20, 800),
     (4, None, 16, 700),
     (6, None, 6, 500),
-    (None, None, 4, 400),
+    (None, 8, 4, 400),
+    (None, None, 2, 200),
 )
 
 
