@@ -266,8 +266,7 @@ def test_budget_and_schedule():
     for M in range(1, 12):
         for N in range(1, 9):
             K, iters = default_budget(M, N)
-            assert 4 <= K <= 32 and 300 <= iters <= 1000 or (M > 8 and N > 6 and K >= 2
-                                                             and iters >= 200)
+            assert 4 <= K <= 32 and 300 <= iters <= 1000
     schedule = halving_schedule(32, 500)
     assert [k for _, k in schedule] == [16, 8, 4, 2]
     assert [i for i, _ in schedule] == sorted(i for i, _ in schedule)

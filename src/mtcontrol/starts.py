@@ -113,18 +113,16 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
 #: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
 #: target sets so that a fit takes at most about 1/20 of the naive multistart's time
 #: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
-#: The last row (``N > 6``, ``M > 8``) was set at (10, 8) against the best of 8 naive
-#: BFGS runs (``benchmarks/scaling.py``): there 4 x 400 reached costs 30-500 times
-#: below the naive ones in 1/10 of their time, 2 x 200 costs 3-10 times below in about
-#: 1/20, and 2 x 120 missed the naive cost on 2 of 3 sets.
+#: At (10, 8) this last row reached costs 30-500 times below the best of 8 naive BFGS
+#: runs in about 1/11 of their time; 2 starts x 200 iterations took 1/12 to 1/50 of
+#: their time but ended 19 times above them on one of two sets (``benchmarks/scaling.py``).
 BUDGETS = (
     (2, None, 32, 600),
     (4, 6, 8, 600),
     (4, 8, 20, 800),
     (4, None, 16, 700),
     (6, None, 6, 500),
-    (None, 8, 4, 400),
-    (None, None, 2, 200),
+    (None, None, 4, 400),
 )
 
 
