@@ -39,9 +39,11 @@ __all__ = ["Arrow", "ArrowModel", "SOLVERS", "ARROW_MIN_PARAMS", "ARROW_OVERHEAD
 #: Subproblem solvers of :func:`mtcontrol.optimize.batch_trust_region`.
 SOLVERS = ("dense", "arrow", "cg")
 
-#: Below this many parameters the dense path is used even with an arrow structure (its
-#: factorizations cost microseconds there, and it is the path the budgets were tuned on).
-ARROW_MIN_PARAMS = 120
+#: Below this many parameters the dense path is used even with an arrow structure, with
+#: plain finite differences: its factorizations cost microseconds there, and it is the
+#: path the budgets were tuned on and the paper's figures made with (up to P = 120, at
+#: (M, N) = (5, 8)), so their results stay bit for bit.
+ARROW_MIN_PARAMS = 128
 
 #: Work of one structured factorization beyond its flops, in flop equivalents (the
 #: per-call overhead of its dozen NumPy calls, about half a millisecond).

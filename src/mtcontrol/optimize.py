@@ -440,7 +440,7 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         ``"arrow"``: the same iteration on block factorizations with a Schur complement
         on the shared block (cost linear in the number of blocks); ``"cg"``: Steihaug's
         truncated conjugate gradients, which use only products with the arrow model.
-        ``"auto"`` (:func:`choose_solver`): dense without ``arrow``, below 120
+        ``"auto"`` (:func:`choose_solver`): dense without ``arrow``, below 128
         parameters or where a structured factorization would not save half the work of
         a dense one; ``"arrow"`` where it would (many blocks, a small shared block);
         ``"cg"`` from 1000 shared parameters on.
