@@ -222,6 +222,8 @@ def test_the_solver_rule():
     assert choose_solver(160, Arrow(80, 8)) == "dense"         # (M, N) = (10, 8)
     assert choose_solver(368, Arrow(288, 16)) == "dense"       # (5, 16)
     assert choose_solver(480, Arrow(80, 8)) == "arrow"         # (50, 8)
+    assert choose_solver(240, Arrow(80, 8)) == "arrow"         # (20, 8)
+    assert choose_solver(608, Arrow(288, 16)) == "dense"       # (20, 16)
     assert choose_solver(1248, Arrow(1088, 32)) == "cg"        # (5, 32)
 
 

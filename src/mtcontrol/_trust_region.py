@@ -77,19 +77,21 @@ def choose_solver(P: int, arrow) -> str:
     With ``s`` shared parameters and ``M`` blocks of ``b``: ``"dense"`` without a
     structure or below :data:`ARROW_MIN_PARAMS` parameters; ``"cg"`` (Steihaug,
     matrix-free) from :data:`CG_MIN_SHARED` shared parameters on; ``"arrow"`` where a
-    structured factorization (``M b s^2 + s^3`` flops, counting the occasional
-    eigendecomposition of the Schur complement, plus :data:`ARROW_OVERHEAD`) costs at
-    most half a dense one (``P^3 / 3``); else ``"dense"``.  Measured (2-core machine,
-    one fit each): (10, 8) dense 4.3 s, arrow 6.9 s; (5, 16) dense 16 s, arrow 83 s,
-    cg 51 s; (50, 8) dense 123 s, arrow 44 s (``benchmarks/RESULTS.md``, "Scaling").
+    structured factorization, ``M b s^2 + 3 s^3`` flops (the Schur complement's product,
+    and its eigendecomposition where it is not positive definite) plus
+    :data:`ARROW_OVERHEAD`, costs no more than a dense one, ``P^3 / 3``; else
+    ``"dense"``.  The weights were read off single fits on a 2-core machine: (10, 8)
+    dense 4.3 s, arrow 6.9 s (model: arrow 2.2 times the work); (5, 16) dense 16 s,
+    arrow 83 s, cg 51 s (model 4.8); (50, 8) dense 123 s, arrow 44 s (model 1/7)
+    (``benchmarks/RESULTS.md``, "Scaling").
     """
     if arrow is None or P < ARROW_MIN_PARAMS:
         return "dense"
     s, b = arrow.shared, arrow.block
     if s >= CG_MIN_SHARED:
         return "cg"
-    work = arrow.blocks(P) * b * s * s + s ** 3 + ARROW_OVERHEAD
-    return "arrow" if 2 * work <= P ** 3 / 3 else "dense"
+    work = arrow.blocks(P) * b * s * s + 3 * s ** 3 + ARROW_OVERHEAD
+    return "arrow" if work <= P ** 3 / 3 else "dense"
 
 
 def _split(arrow, v):

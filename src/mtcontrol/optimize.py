@@ -441,8 +441,8 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         on the shared block (cost linear in the number of blocks); ``"cg"``: Steihaug's
         truncated conjugate gradients, which use only products with the arrow model.
         ``"auto"`` (:func:`choose_solver`): dense without ``arrow``, below 128
-        parameters or where a structured factorization would not save half the work of
-        a dense one; ``"arrow"`` where it would (many blocks, a small shared block);
+        parameters or where a structured factorization would cost more than a dense
+        one; ``"arrow"`` where it would not (many blocks, a small shared block);
         ``"cg"`` from 1000 shared parameters on.
     callback : callable, optional
         ``callback(iteration, costs)`` after each iteration.
