@@ -12,15 +12,18 @@ Hessian of a sum of terms ``f_i(shared, block_i)``::
          [H_Ms,             H_MM]]
 
 (for a multi-task fit: ``W``, ``B``, ``C`` shared, one block of pre-activations per
-task).  :class:`ArrowModel` keeps only these blocks (memory ``s^2 + M b s + M b^2`` per
-run instead of ``P^2``), builds them by finite differences in ``s + b`` gradients
-instead of ``P`` (:func:`arrow_fd_hessian`: the ``j``-th coordinate of every block is
-perturbed at once), and solves the trust-region subproblem either exactly by More and
-Sorensen's iteration on block Cholesky factorizations with a Schur complement on the
-shared block (:func:`arrow_step_cholesky`, cost ``M b^2 s + M b s^2 + s^3/3`` a
-factorization) or approximately by Steihaug's truncated conjugate gradients, which
-needs only products with the model (:func:`steihaug_step`).  :func:`choose_solver` is
-the rule between these and the dense path of :mod:`mtcontrol.optimize`.
+task).  :class:`ArrowModel` keeps the blocks of the last finite-difference Hessian
+(built in ``s + b`` gradients instead of ``P`` by :func:`arrow_fd_hessian`: the
+``j``-th coordinate of every block is perturbed at once) and the symmetric rank-one
+terms since then as a low-rank ``U diag(c) U^T`` -- the dense SR1 model exactly, in
+memory ``s^2 + M b s + M b^2 + rank P`` per run instead of ``P^2`` -- and solves the
+trust-region subproblem either by More and Sorensen's iteration on structured
+factorizations (:class:`ArrowFactor`: block eigendecompositions, a Schur complement
+on the shared block, Woodbury for the rank-one terms and Haynsworth's inertia formula;
+:func:`arrow_step_cholesky`, about ``M b s^2 + s^3 / 3`` flops a factorization) or
+approximately by Steihaug's truncated conjugate gradients, which need only products
+with the model (:func:`steihaug_step`).  :func:`choose_solver` is the rule between
+these and the dense path of :mod:`mtcontrol.optimize`.
 """
 
 from __future__ import annotations

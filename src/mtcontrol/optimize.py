@@ -12,6 +12,9 @@ every accepted iterate stays feasible.  Nothing here knows what is being optimiz
   Hessians (:func:`fd_hessian`), its subproblems solved by More-Sorensen iterations on
   Cholesky factorizations or on an eigendecomposition, and successive halving
   (:func:`halving_schedule`);
+  for a problem whose Hessian is an arrow (a sum of terms ``f_i(shared, block_i)``),
+  finite differences on the structure and structured subproblem solvers
+  (:mod:`mtcontrol._trust_region`), chosen by size (:func:`choose_solver`);
 * :func:`batch_gradient_descent`: plain gradient descent with backtracking;
 * :class:`SinhCoordinates`: any such problem in the coordinates ``arcsinh(theta)``.
 """
