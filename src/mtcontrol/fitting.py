@@ -11,7 +11,10 @@ and returns a :class:`~mtcontrol.results.FitResult`.  Three methods (:data:`METH
     method (:func:`~mtcontrol.optimize.batch_trust_region`) with periodic
     finite-difference Hessians, in the coordinates ``arcsinh(theta)``
     (:class:`~mtcontrol.optimize.SinhCoordinates`), pruned by successive halving to the
-    2 best, which run on to ``maxiter``.  The problem is strongly non-convex and its
+    2 best, which run on to ``maxiter``.  The optimizer is told the Hessian's arrow
+    structure (``MultiTaskObjective.arrow``: ``W``, ``B``, ``C`` shared, one block per
+    task) and picks its subproblem solver by size
+    (:func:`~mtcontrol.optimize.choose_solver`).  The problem is strongly non-convex and its
     good minima lie far out (fast neurons, saturated gains), along valleys in which
     parameters grow by orders of magnitude; on random target sets this finds lower
     costs than 20 BFGS runs of 3000 iterations in a small fraction of their time
@@ -34,6 +37,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ._defaults import Z_MAX
 from ._memory import check_fit_memory
@@ -206,12 +210,16 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         x0 = np.vstack([x0, extra])
 
     info = {"restarts": restarts, "maxiter": maxiter}
-    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
+    # One BLAS thread: the matrices are small, and threads only add contention (measured
+    # on a loaded 2-core machine: 29-64 s against 2.8 s for one (M, N) = (10, 8) fit).
+    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback, \
+            threadpool_limits(limits=1, user_api="blas"):
         if method == "multistart":
             schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), N))
             view = SinhCoordinates(objective)
             run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
-                                     prune=schedule, scaled=False, callback=callback)
+                                     prune=schedule, scaled=False, arrow=objective.arrow,
+                                     callback=callback)
             info["schedule"] = schedule
             x_best_all = view.to_theta(run.x)
         elif method == "bfgs":
