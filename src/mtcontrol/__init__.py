@@ -32,6 +32,7 @@ from .exceptions import (
     InvalidInputError,
     MtcontrolError,
     NotHurwitzError,
+    UnsafeSwitchWarning,
 )
 from .fitting import fit
 from .io import load_targets, save_targets
@@ -39,8 +40,10 @@ from .loops import feedback_loop, loop_errors, loops, neural_loop
 from .lti import spectral_abscissa
 from .objective import CostEvaluation, cost_and_gradient, evaluate_cost, task_costs
 from .plants import benchmark_controllers, benchmark_plants, lqg_controller
+from .realization import LinearRange, linear_range, realize
 from .results import AdaptResult, FitResult
-from .simulation import nonlinear_impulse_response, simulate_switching
+from .simulation import nonlinear_impulse_response
+from .switching import simulate_switching, tracking, transition_risks
 from .targets import (
     Plant,
     Target,
@@ -71,11 +74,13 @@ __all__ = [
     "benchmark_plants", "benchmark_controllers", "lqg_controller", "feedback_loop",
     "neural_loop", "loops", "loop_errors", "spectral_abscissa",
     "nonlinear_impulse_response", "simulate_switching", "run_demo",
+    # the network as a nonlinear controller
+    "linear_range", "LinearRange", "realize", "transition_risks", "tracking",
     # activation functions
     "softplus", "sigmoid", "logit", "softplus_inverse",
     # errors and warnings
     "MtcontrolError", "InvalidInputError", "NotHurwitzError", "EquilibriumError",
-    "ConvergenceWarning",
+    "ConvergenceWarning", "UnsafeSwitchWarning",
 ]
 
 # mtcontrol 0.1.0 had modules mtcontrol/fit.py and mtcontrol/adapt.py, hidden behind the

@@ -10,24 +10,24 @@ by its bias alone.  The demo
    (:func:`mtcontrol.fit_closed_loop`, relative weights), both with the
    same bound ``z_max`` on the pre-activations; if the closed-loop fit cannot stabilize
    every loop at ``N`` it says so and tries ``N + 1``, ``N + 2``, ... (up to ``N + 3``);
-3. evaluates every closed loop: the controller's H2 error, the largest pole real part
+3. applies the default realization (:func:`mtcontrol.realization.realize`): the
+   fit is rescaled, ``(W, B, C) -> (W, B / s, C s)``, with the smallest power of 2
+   ``s`` for which every nonlinear loop stays within 1% of its linearization for an
+   impulse whose desired loop output peaks at ``output`` (0.05 rad), with a margin;
+   the linearizations, hence every loop, are unchanged;
+4. evaluates every closed loop: the controller's H2 error, the largest pole real part
    of the neural loop, the peak difference between the desired and the neural loops'
-   impulse responses, and the peak difference between the linearized and the
-   nonlinear neural loops at the impulse size used;
-4. runs the switching experiment pendulum -> bicycle -> pendulum with friction, the
-   controller's state carried over and only its bias switched;
-5. writes ``impulse.png`` (closed-loop fit), ``impulse_paper.png`` (paper objective),
-   ``switching.png``, ``result.json`` (the closed-loop fit's FitResult),
+   impulse responses, and the linear range (:func:`mtcontrol.linear_range`): the
+   largest impulse at which the nonlinear loop stays within 1% of its linearization,
+   the plant-output peak it produces and the dynamic range;
+5. runs the switching experiment pendulum -> bicycle -> pendulum with friction (5 s
+   each, plant state carried over, an impulse at the start of each segment sized so
+   that the first desired segment peaks at ``output``) with every mechanism of
+   :mod:`mtcontrol.switching`: bumpless transfer (the default) and the bare bias
+   switch;
+6. writes ``impulse.png`` (closed-loop fit), ``impulse_paper.png`` (paper objective),
+   ``switching.png``, ``result.json`` (the realized closed-loop fit's FitResult),
    ``result_paper.json`` and ``summary.json`` to ``out``.
-
-Impulse size.  The neural controller's linear range is a property of the fitted
-realization: the nonlinear loop is compared with its linearization at an impulse of
-size ``delta / g`` per plant, ``g`` the peak pre-activation deviation ``|W dx(t)|`` per
-unit impulse of the linearized loop, so that the pre-activations move by about
-``delta`` (default 1e-2; the softplus bends over about one unit), divided by 10 until
-the nonlinear loop stays within 1% of the linearized one (at most 6 tries).  The
-sizes, and the plant outputs they produce, are reported: they say how small a
-disturbance the fitted nonlinear controller tolerates.
 """
 
 from __future__ import annotations
@@ -41,15 +41,17 @@ import numpy as np
 from ._serialize import atomic_write_text, dumps
 from .closed_loop_fit import fit_closed_loop
 from .fitting import fit
-from .loops import loop_errors, loops
+from .loops import feedback_loop, loop_errors, loops
 from .lti import impulse_response
 from .plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
 from .plots import impulse_grid_plot, switching_plot
-from .simulation import nonlinear_impulse_response, pre_activation_peak, simulate_switching
+from .realization import DEFAULT_OUTPUT, linear_range, realize
+from .simulation import nonlinear_impulse_response, pre_activation_peak
+from .switching import MECHANISMS, simulate_switching, tracking
 from .targets import h2_norm_squared
 
 __all__ = ["run_demo", "evaluate", "switching_run", "PLANT_LABELS",
-           "SWITCH_SEQUENCE", "SEGMENT"]
+           "SWITCH_SEQUENCE", "SEGMENT", "SETTLE"]
 
 
 PLANT_LABELS = {"aircraft": "aircraft", "pendulum": "pendulum",
@@ -62,10 +64,13 @@ SWITCH_SEQUENCE = ("pendulum", "bicycle", "pendulum_friction")
 
 SEGMENT = 5.0
 
+#: Seconds after a switch that the switching figures do not judge.
+SETTLE = 1.0
+
 
 def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delta=1e-2,
              horizon=10.0, progress=False, open_loop_maxiter=1000, max_extra_order=3,
-             plots=True) -> dict:
+             plots=True, output=DEFAULT_OUTPUT) -> dict:
     """Run the demo and write its files; returns the summary (also ``summary.json``).
 
     Parameters
@@ -83,7 +88,7 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     z_max : float
         Bound on the pre-activations ``|z|`` for both fits.
     delta : float
-        Pre-activation excursion that sets the nonlinear loops' impulse size.
+        Pre-activation excursion of the first impulse the linear-range search tries.
     horizon : float
         Impulse-response horizon (s).
     progress : bool
@@ -94,6 +99,10 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
         How far ``N`` is raised when the closed-loop fit cannot stabilize every loop.
     plots : bool
         Draw the PNGs.
+    output : float
+        Plant-output peak (rad) of the desired loops that the default realization
+        (:func:`mtcontrol.realization.realize`) makes every linear range cover; also
+        the size of the switching experiment's disturbance.
 
     Returns
     -------
@@ -128,10 +137,12 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     closed_seconds = time.perf_counter() - t0
 
     paper.save(out / "result_paper.json")
+    fitted = closed
+    closed = _realized(fitted, plant_list, targets, T, delta, output)
     closed.save(out / "result.json")
     rows_closed, curves_closed = evaluate(closed, plant_list, names, T, delta)
     rows_paper, curves_paper = evaluate(paper, plant_list, names, T, delta)
-    switching = switching_run(closed, plant_list, targets, names, rows_closed)
+    switching = switching_run(closed, plant_list, targets, names, output=output)
 
     if plots:
         labels = [PLANT_LABELS[n] for n in names]
@@ -148,10 +159,12 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
         "delta": delta, "horizon": horizon, "plants": names,
         "closed_loop_fit": {"rows": rows_closed, "seconds": closed_seconds,
                             "message": closed.message,
-                            "stable": bool(closed.info["closed_loop_stable"])},
+                            "stable": bool(closed.info["closed_loop_stable"]),
+                            "realization": closed.info.get("realization")},
         "paper_fit": {"rows": rows_paper, "seconds": paper_seconds, "message": paper.message,
                       "stable": all(r["stable"] for r in rows_paper)},
-        "switching": {k: v for k, v in switching.items() if k != "run"},
+        "output": output,
+        "switching": {k: v for k, v in switching.items() if k != "runs"},
         "seconds": time.perf_counter() - t_start,
         "files": sorted({p.name for p in out.iterdir() if p.suffix in (".png", ".json")}
                         | {"summary.json"}),
@@ -161,24 +174,39 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     return summary
 
 
+def _realized(result, plants, targets, T, delta, output):
+    """The default realization of the fit (:func:`mtcontrol.realization.realize`), or
+    the fit itself if a loop is unstable (no rescaling gives it a linear range)."""
+    if not result.info.get("closed_loop_stable", True):
+        return result
+    ranges = linear_range(result, plants, T=T, excursion=delta)
+    return realize(result, plants, targets, output=output, T=T, ranges=ranges)
+
+
 def evaluate(result, plants, names, T, delta):
     """Per-plant diagnostics and impulse-response curves of one fit.
 
     ``result`` is the fit, ``plants`` its plants (named ``names``), ``T`` the time grid
-    and ``delta`` the pre-activation excursion that sets the first impulse size tried.
-    Returns ``(rows, curves)``: a dict per plant (the loop table) and
-    ``(y_desired, y_linearized, y_nonlinear)`` per plant.
+    and ``delta`` the pre-activation excursion of the first impulse the linear-range
+    search tries (:func:`mtcontrol.linear_range`).  Returns ``(rows, curves)``: a dict
+    per plant (the loop table, with the linear range and dynamic range) and
+    ``(y_desired, y_linearized, y_nonlinear)`` per plant, the nonlinear response per
+    unit impulse at the linear-range impulse.
     """
     errs = loop_errors(result, plants)
+    ranges = linear_range(result, plants, T=T, excursion=delta)
     rows, curves = [], []
     c = result.controller
     for i, (name, (desired, neural)) in enumerate(zip(names, loops(result, plants))):
         y_d = impulse_response(desired, T)[:, 0]
         y_l = impulse_response(neural, T)[:, 0]
         stable = errs["abscissa"][i] < 0
-        gain = pre_activation_peak(plants[i], c, result.D[i], T)
-        size, y_n = _linear_range(plants[i], c, result.bias[i], result.x_eq[i], T, y_l,
-                                  delta / gain if gain > 0 else delta, stable)
+        size = float(ranges.impulse[i])
+        if not size > 0:        # an unstable loop: one impulse moving z by about delta
+            gain = pre_activation_peak(plants[i], c, result.D[i], T)
+            size = delta / gain if gain > 0 else delta
+        y_n = nonlinear_impulse_response(plants[i], c, result.bias[i], T, size=size,
+                                         x_eq=result.x_eq[i], blowup=1e6)[:, 0]
         peak_d = float(np.max(np.abs(y_d)))
         diverged = bool(np.any(np.isnan(y_n)))
         nl_diff = float(np.nanmax(np.abs(y_n - y_l))) if not diverged else math.inf
@@ -193,8 +221,11 @@ def evaluate(result, plants, names, T, delta):
             "peak_desired": peak_d,
             "peak_diff": float(np.max(np.abs(y_d - y_l))),
             "peak_diff_relative": float(np.max(np.abs(y_d - y_l)) / peak_d),
-            "impulse_size": float(size),
-            "impulse_output_peak": float(size * np.max(np.abs(y_l))) if stable else math.inf,
+            "impulse_size": size,
+            "impulse_output_peak": float(ranges.output_peak[i]) if stable else math.inf,
+            "linear_range_impulse": float(ranges.impulse[i]),
+            "linear_range_output": float(ranges.output_peak[i]),
+            "dynamic_range": float(ranges.dynamic_range[i]),
             "nonlinear_diff": nl_diff,
             "nonlinear_diff_relative": nl_diff / float(np.max(np.abs(y_l))),
             "nonlinear_diverged": diverged,
@@ -203,44 +234,37 @@ def evaluate(result, plants, names, T, delta):
     return rows, curves
 
 
-def _linear_range(plant, neural, d, x_eq, T, y_l, size, stable, tol=0.01, tries=6):
-    """The largest impulse of ``size, size / 10, ...`` (``tries`` of them) at which the
-    nonlinear loop's response stays within ``tol`` of the linearized loop's peak, and
-    that response (the last one tried if none does; a single try for an unstable loop)."""
-    peak = float(np.max(np.abs(y_l)))
-    for _ in range(tries if stable else 1):
-        y_n = nonlinear_impulse_response(plant, neural, d, T, size=size, x_eq=x_eq,
-                                         blowup=1e6)[:, 0]
-        if not np.any(np.isnan(y_n)) and np.max(np.abs(y_n - y_l)) <= tol * peak:
-            break
-        size /= 10.0
-    else:
-        size *= 10.0
-    return size, y_n
-
-
-def switching_run(result, plants, targets, names, rows):
+def switching_run(result, plants, targets, names, *, output=DEFAULT_OUTPUT):
     """The switching experiment pendulum -> bicycle -> pendulum with friction.
 
     ``result`` is the fit, ``plants`` and ``targets`` its plants and desired controllers,
-    ``names`` the plant names and ``rows`` the loop table of :func:`evaluate` (its
-    impulse sizes).  Returns a dict of the run's figures, with the
-    :class:`~mtcontrol.simulation.SwitchingRun` under ``"run"``.
+    ``names`` the plant names.  An impulse at the start of every segment (5 s each)
+    is sized so that the first segment's desired loop peaks at ``output``; the run is
+    made with every mechanism of :mod:`mtcontrol.switching`.  Returns a dict of the
+    figures per mechanism (:func:`mtcontrol.switching.tracking`, the warnings known
+    before the run), with the :class:`~mtcontrol.simulation.SwitchingRun` objects
+    under ``"runs"``.
     """
     tasks = [names.index(n) for n in SWITCH_SEQUENCE]
     switch_times = SEGMENT * np.arange(1, len(tasks))
-    # One impulse size for every segment: the smallest of the segments' sizes.
-    size = min(rows[k]["impulse_size"] for k in tasks)
-    run = simulate_switching(result.controller, result.bias, plants, tasks, switch_times,
-                             SEGMENT * len(tasks), impulse=size, controllers=targets,
-                             blowup=10.0)
-    steps = [float(np.max(np.abs(result.controller.C @ (result.x_eq[a] - result.x_eq[b]))))
-             for a, b in zip(tasks[:-1], tasks[1:])]
+    T = np.linspace(0.0, 10.0, 1001)
+    first = np.max(np.abs(impulse_response(feedback_loop(plants[tasks[0]], targets[tasks[0]]),
+                                           T)))
+    size = float(output / first)
+    runs, figures = {}, {}
+    for mechanism in MECHANISMS:
+        run = simulate_switching(result, plants, tasks, switch_times, SEGMENT * len(tasks),
+                                 impulse=size, controllers=targets, mechanism=mechanism,
+                                 warn=False)
+        runs[mechanism] = run
+        figures[mechanism] = {
+            **tracking(run, settle=SETTLE),
+            "peak_output": float(np.max(np.abs(run.y))),
+            "unsafe": [reason for r in run.risks for reason in r["unsafe"][mechanism]]}
+    risks = runs[MECHANISMS[0]].risks
     return {"sequence": list(SWITCH_SEQUENCE), "switch_times": switch_times.tolist(),
-            "t_end": SEGMENT * len(tasks),
-            "impulse_size": size, "diverged_at": run.diverged_at,
-            "blowup": 10.0,
-            "command_step_at_switch": steps,
-            "peak_output_neural": float(np.max(np.abs(run.y))),
-            "peak_output_desired": float(np.max(np.abs(run.y_desired))),
-            "run": run}
+            "t_end": SEGMENT * len(tasks), "output": output, "impulse_size": size,
+            "settle": SETTLE,
+            "peak_output_desired": float(np.max(np.abs(runs[MECHANISMS[0]].y_desired))),
+            "command_step_at_switch": [r.get("command_step") for r in risks[1:]],
+            "mechanisms": figures, "runs": runs}

@@ -9,7 +9,7 @@ Catching ``MtcontrolError`` catches exactly what this package raises.
 from __future__ import annotations
 
 __all__ = ["MtcontrolError", "InvalidInputError", "NotHurwitzError", "EquilibriumError",
-           "ConvergenceWarning"]
+           "ConvergenceWarning", "UnsafeSwitchWarning"]
 
 
 class MtcontrolError(Exception):
@@ -30,3 +30,8 @@ class EquilibriumError(MtcontrolError, RuntimeError):
 
 class ConvergenceWarning(UserWarning):
     """An optimizer stopped before its convergence test was met."""
+
+
+class UnsafeSwitchWarning(UserWarning):
+    """A requested task switch is known to take the nonlinear loop out of the range in
+    which it behaves like its linearizations (:func:`mtcontrol.simulate_switching`)."""

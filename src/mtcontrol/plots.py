@@ -170,18 +170,33 @@ def impulse_grid_plot(path, T, labels, curves, rows, title) -> Figure:
 
 
 def switching_plot(path, sw, labels, N) -> Figure:
-    """Plant output over the switching run, per unit impulse, with the switch instants
-    and the plant names (``labels``, one per segment) marked; a diverging neural loop
-    leaves the axes, annotated.  ``sw`` is :func:`mtcontrol.demo.switching_run`'s dict."""
+    """Plant output over the switching run (rad): the desired switched loop, the
+    designed mechanism (bumpless transfer) and the bare bias switch, with the switch
+    instants and the plant names (``labels``, one per segment) marked; a diverging
+    run leaves the axes, annotated.  ``sw`` is :func:`mtcontrol.demo.switching_run`'s
+    dict."""
 
-    run, size = sw["run"], sw["impulse_size"]
+    runs, figs = sw["runs"], sw["mechanisms"]
     fig = Figure(figsize=(10, 4.8))
     ax = fig.subplots()
-    y_d = run.y_desired[:, 0] / size
-    ax.plot(run.t_desired, y_d, color=BLUE, lw=2.2, label="desired controllers (switched)")
-    ax.plot(run.t, run.y[:, 0] / size, color=RED, lw=1.3,
-            label=f"nonlinear neural controller, N = {N}: bias switched, state kept")
+    first = next(iter(runs.values()))
+    y_d = first.y_desired[:, 0]
+    ax.plot(first.t_desired, y_d, color=BLUE, lw=2.4, label="desired controllers (switched)")
+    styles = {"transfer": (RED, "-", "bias + bumpless state transfer (default)"),
+              "bias": ("k", "--", "bias alone, state kept (paper)")}
     lo, hi = np.min(y_d), np.max(y_d)
+    for mechanism, run in runs.items():
+        color, ls, text = styles.get(mechanism, ("0.4", "-.", mechanism))
+        f = figs[mechanism]
+        worst = max(f["error"][1:]) if len(f["error"]) > 1 else f["error"][0]
+        outcome = (f"diverges at t = {f['diverged_at']:.3g} s" if f["diverged_at"] is not None
+                   else f"within {100 * worst:.2g}% from {sw['settle']:g} s after each switch")
+        ax.plot(run.t, run.y[:, 0], color=color, lw=1.3, ls=ls,
+                label=f"neural, N = {N}, {text}: {outcome}")
+        if f["diverged_at"] is not None:
+            ax.annotate("diverges", xy=(f["diverged_at"], hi), color=color, fontsize=9,
+                        xytext=(f["diverged_at"] + 0.4, 0.6 * hi),
+                        arrowprops={"arrowstyle": "->", "color": color})
     ax.set_ylim(lo - 0.15 * (hi - lo), hi + 0.3 * (hi - lo))
     edges = [0.0] + list(sw["switch_times"]) + [sw["t_end"]]
     for k, label in enumerate(labels):
@@ -189,18 +204,13 @@ def switching_plot(path, sw, labels, N) -> Figure:
             ax.axvline(edges[k], color="0.3", ls=":", lw=1.2)
         ax.text(0.5 * (edges[k] + edges[k + 1]), 0.96, label,
                 transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=10)
-    if sw["diverged_at"] is not None:
-        t_div = sw["diverged_at"]
-        ax.annotate(f"neural loop diverges at t = {t_div:.4g} s\n(command jumps by "
-                    f"{sw['command_step_at_switch'][0]:.3g} at the switch)",
-                    xy=(t_div, hi), xytext=(t_div + 0.4, 0.55 * hi), color=RED, fontsize=9,
-                    arrowprops={"arrowstyle": "->", "color": RED})
     ax.set_xlim(edges[0], edges[-1])
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("plant output y / impulse size")
-    ax.set_title(f"Task switching by bias alone: an impulse of size {size:.3g} into the plant "
-                 "at the start of each segment", fontsize=10)
-    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+    ax.set_ylabel("plant output y (rad)")
+    ax.set_title(f"Task switching, nonlinear network: an impulse of {sw['impulse_size']:.3g} "
+                 f"into the plant at each switch (first desired peak {sw['output']:g} rad)",
+                 fontsize=10)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1,
               frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -179,6 +179,52 @@ class FitResult(TaskViews, _Persistent):
         c = self.controller
         return [to_statespace(Target(c.linearized_matrix(Di), c.B, c.C), f"linearized[{i}]")
                 for i, Di in enumerate(self.D)]
+
+    def rescaled(self, S) -> FitResult:
+        """The equivalent controller in the coordinates scaled by a positive diagonal ``S``.
+
+        ``(W, B, C) -> (S^-1 W S, S^-1 B, C S)``; the pre-activations ``z_i``, and with
+        them ``D_i`` and ``x_eq,i``, are kept, and the biases follow from Theorem 1
+        (``d_i = z_i - S^-1 W S x_eq,i``).  Since ``-I + D_i S^-1 W S =
+        S^-1 (-I + D_i W) S``, every linearization, hence every cost and closed loop,
+        is unchanged; the nonlinear network is not: an input moves the
+        pre-activations ``S^-1`` times as far, so a scalar ``S = s`` multiplies every
+        loop's linear range (:func:`mtcontrol.linear_range`) by exactly ``s``, and the
+        readout ``C S`` by ``s`` too.
+
+        Parameters
+        ----------
+        S : float or (N,) array_like
+            Positive scale, one for all neurons or one per neuron.
+
+        Returns
+        -------
+        FitResult
+            A copy with the new controller; ``info["realization_scale"]`` holds the
+            per-neuron scale accumulated over successive rescalings.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from mtcontrol import fit, random_targets
+        >>> r = fit(random_targets(2, 2, seed=0), 2, seed=0, restarts=2, maxiter=50)
+        >>> r10 = r.rescaled(10.0)
+        >>> bool(np.allclose(r10.controller.C, 10 * r.controller.C))
+        True
+        """
+        s = np.asarray(S, dtype=float)
+        if s.ndim == 0:
+            s = np.full(self.N, float(s))
+        if s.shape != (self.N,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise InvalidInputError(f"S must be a positive finite scalar or {self.N} of them, "
+                                    f"got {np.asarray(S).tolist()!r}")
+        c = self.controller
+        controller = NeuralController(c.W * s[None, :] / s[:, None], c.B / s[:, None],
+                                      c.C * s[None, :])
+        info = dict(self.info)
+        info["realization_scale"] = (np.asarray(info.get("realization_scale", 1.0)) * s).tolist()
+        return replace(self, controller=controller, pre_activation=self.pre_activation.copy(),
+                       history=list(self.history), info=info)
 
     @classmethod
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,

@@ -12,7 +12,7 @@ instants and the controller changes only its bias.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.integrate
@@ -209,6 +209,12 @@ class SwitchingRun:
     diverged_at : float or None
         Time at which the neural loop's plant state left ``|x_p| <= blowup`` (the run
         stops there), or None.
+    mechanism : str
+        How the controller switched (``"bias"``: bias alone, state kept; ``"transfer"``:
+        bias and bumpless state transfer).
+    risks : list of dict
+        What was known about each transition before the run
+        (:func:`mtcontrol.switching.transition_risks`).
     """
 
     t: np.ndarray
@@ -221,12 +227,14 @@ class SwitchingRun:
     y_desired: np.ndarray | None = None
     t_desired: np.ndarray | None = None
     diverged_at: float | None = None
+    mechanism: str = "bias"
+    risks: list = field(default_factory=list)
 
 
 def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
                        *, impulse=0.0, input=0, controllers=None, points=400,
                        rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
-                       method=STIFF_METHOD) -> SwitchingRun:
+                       method=STIFF_METHOD, transfer=False, x_eq=None) -> SwitchingRun:
     """One run in which the plant changes at given instants and the controller switches
     only its bias.
 
@@ -264,6 +272,14 @@ def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_t
         The neural run stops (``diverged_at`` is set) when ``max |x_p|`` exceeds it: the
         paper gives no stability guarantee for the nonlinear loop, and a switch can
         throw it out of its basin of attraction.
+    transfer : bool
+        Bumpless transfer: at a switch the controller state jumps by
+        ``x_eq,new - x_eq,old``, so that its deviation from the active equilibrium (and
+        with it the command) is carried over instead of the state itself
+        (:func:`mtcontrol.simulate_switching`, mechanism ``"transfer"``).
+    x_eq : (M, N) array_like, optional
+        The tasks' equilibria (default: solved for from ``biases``; pass a fit's own
+        ``x_eq`` when an equilibrium may not be unique).
 
     Returns
     -------
@@ -289,18 +305,23 @@ def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_t
     edges = np.concatenate([[0.0], switch_times, [float(t_end)]])
     if np.any(np.diff(edges) <= 0):
         raise InvalidInputError("switch_times must be increasing and inside (0, t_end)")
-    x_eq = np.array([neural.equilibrium(d) for d in biases])
+    x_eq = (np.array([neural.equilibrium(d) for d in biases]) if x_eq is None
+            else np.asarray(x_eq, dtype=float).reshape(M, neural.N))
     n_p = plants[0].A.shape[0]
 
     z_eq = np.array([neural.pre_activation(x, d) for x, d in zip(x_eq, biases)])
     ts, ys, xs, us, seg = [], [], [], [], []
-    x_p, x = np.zeros(n_p), x_eq[tasks[0]].copy()
+    x_p, x, dx = np.zeros(n_p), x_eq[tasks[0]].copy(), np.zeros(neural.N)
     diverged = None
     for k, task in enumerate(tasks):
         P = plants[task]
         x_p = x_p + impulse * P.B[:, input]
-        # Deviation from the new task's equilibrium: x itself is carried over.
-        s0 = np.concatenate([x_p, x - x_eq[task]])
+        # Integrated as the deviation from the active equilibrium, so that the readout
+        # C dx never sees the rounding of x_eq.  Bumpless transfer keeps the deviation
+        # itself; the bare bias switch keeps x, whose deviation from the new
+        # equilibrium is then x - x_eq[task].
+        dx0 = dx if (transfer and k) else x - x_eq[task]
+        s0 = np.concatenate([x_p, dx0])
         sol = _integrate(P, neural, z_eq[task], s0, (edges[k], edges[k + 1]),
                          np.linspace(edges[k], edges[k + 1], points), rtol=rtol, atol=atol,
                          blowup=blowup, method=method)
@@ -317,9 +338,11 @@ def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_t
         if sol.status == 1:
             diverged = float(sol.t_events[0][0])
             break
-        x_p, x = sol.y[:n_p, -1], sol.y[n_p:, -1] + x_eq[task]
+        x_p, dx = sol.y[:n_p, -1], sol.y[n_p:, -1]
+        x = dx + x_eq[task]
     run = SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
-                       np.concatenate(seg), switch_times, tasks, diverged_at=diverged)
+                       np.concatenate(seg), switch_times, tasks, diverged_at=diverged,
+                       mechanism="transfer" if transfer else "bias")
     if controllers is not None:
         run.t_desired, run.y_desired = _linear_switching(plants, controllers, tasks, edges,
                                                          impulse, input, points)

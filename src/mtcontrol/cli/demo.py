@@ -6,6 +6,7 @@ import argparse
 
 from .._validation import check_positive_float, check_positive_int
 from ..demo import run_demo
+from ..realization import DEFAULT_OUTPUT
 from .common import format_table
 
 
@@ -32,7 +33,12 @@ def register(sub) -> None:
     p.add_argument("--z-max", type=float, default=5.0,
                    help="bound on the pre-activations |z| for both fits")
     p.add_argument("--delta", type=float, default=1e-2,
-                   help="pre-activation excursion that sets the nonlinear loops' impulse size")
+                   help="pre-activation excursion of the first impulse the linear-range "
+                        "search tries")
+    p.add_argument("--output", type=float, default=DEFAULT_OUTPUT, metavar="RAD",
+                   help="plant-output peak of the desired loops that every nonlinear loop's "
+                        "linear range must cover (the default realization rescales the "
+                        "network to reach it) and the switching run's disturbance")
     p.add_argument("--horizon", type=float, default=10.0, help="impulse-response horizon (s)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.set_defaults(func=run)
@@ -41,11 +47,12 @@ def register(sub) -> None:
 def run(args) -> int:
     for name in ("order", "restarts", "maxiter"):
         check_positive_int(f"--{name}", getattr(args, name))
-    for name in ("z_max", "delta", "horizon"):
+    for name in ("z_max", "delta", "horizon", "output"):
         check_positive_float(f"--{name.replace('_', '-')}", getattr(args, name))
     summary = run_demo(args.out, order=args.order, seed=args.seed, restarts=args.restarts,
                        maxiter=args.maxiter, z_max=args.z_max, delta=args.delta,
-                       horizon=args.horizon, progress=not args.no_progress)
+                       horizon=args.horizon, progress=not args.no_progress,
+                       output=args.output)
     print(report(summary))
     return 0
 
@@ -56,13 +63,13 @@ def _table(rows):
         stab = f"yes ({r['abscissa']:+.3g})" if r["stable"] else f"NO ({r['abscissa']:+.3g})"
         nl = ("diverges" if r["nonlinear_diverged"]
               else f"{100 * r['nonlinear_diff_relative']:.2g}%")
-        size = f"{r['impulse_size']:.2g}"
         out.append([r["plant"], r["h2_error"], r["h2_relative"], stab,
                     r["loop_relative_error"], f"{100 * r['peak_diff_relative']:.3g}%",
-                    size, nl])
+                    f"{r['linear_range_impulse']:.2g}", f"{r['linear_range_output']:.2g}",
+                    f"{r['dynamic_range']:.2g}", nl])
     return format_table(["plant", "H2 err^2", "relative", "loop stable (max Re)",
-                         "loop err^2 rel", "peak |desired-neural|", "impulse",
-                         "peak |lin-nonlin|"], out)
+                         "loop err^2 rel", "peak |desired-neural|", "linear impulse",
+                         "linear y (rad)", "dyn. range", "peak |lin-nonlin|"], out)
 
 
 def report(summary) -> str:
@@ -89,27 +96,37 @@ def report(summary) -> str:
                      "UNSTABLE: a small H2 error of the controller does not guarantee a "
                      "stable closed loop (the paper gives no such guarantee).")
     lines.append("")
+    real = cl.get("realization")
+    if real:
+        lines.append(f"Realization: the closed-loop fit rescaled by s = {real['scale']:.4g} "
+                     "((W, B, C) -> (W, B/s, C s), every loop unchanged) so that every linear "
+                     f"range covers a desired output of {real['output']:g} rad (margin "
+                     f"{real['margin']:g}); rounding the state to float64 moves the plant "
+                     f"output by up to {max(real['rounding_output']):.2g} rad.")
     lines.append("H2 err^2 = ||Sigma_i^D - Sigma_i^L||^2 of the controller (relative: over "
                  "||Sigma_i^D||^2); loop err^2 rel = closed-loop H2 error over the desired "
                  "loop's; peak differences are per unit impulse, relative to the desired "
-                 "(resp. linearized) peak; impulse = the largest impulse (from one that "
-                 f"moves the pre-activations by about {summary['delta']:g}, down by "
-                 "factors of 10) at which the nonlinear loop stays within 1% of its "
-                 "linearization: the range in which the fitted nonlinear controller "
-                 "behaves as fitted.")
+                 "(resp. linearized) peak; linear impulse / linear y = the largest "
+                 "plant-input impulse at which the nonlinear loop stays within 1% of its "
+                 "linearization, and the plant-output peak it produces; dyn. range = that "
+                 "peak over the output of a unit controller-state perturbation (unchanged "
+                 "by rescaling).")
     sw = summary["switching"]
     seq = " -> ".join(sw["sequence"])
-    if sw["diverged_at"] is None:
-        lines.append(f"Switching {seq} (bias switched, state kept): the nonlinear loop stays "
-                     f"bounded; peak output {sw['peak_output_neural']:.3g} against "
-                     f"{sw['peak_output_desired']:.3g} with the desired controllers.")
-    else:
-        lines.append(f"Switching {seq} (bias switched, state kept): the nonlinear neural "
-                     f"loop DIVERGES at t = {sw['diverged_at']:.3g} s. At a switch the "
-                     "controller sits at the old task's equilibrium, so its command jumps "
-                     f"by {', '.join(f'{s:.3g}' for s in sw['command_step_at_switch'])}; "
-                     "that kick is far outside the tiny range in which this fitted "
-                     "realization behaves like its linearization (see the impulse sizes).")
+    lines.append(f"Switching {seq} (5 s each, plant state kept, impulse "
+                 f"{sw['impulse_size']:.3g} at each segment start, desired peak "
+                 f"{sw['peak_output_desired']:.3g} rad):")
+    for mechanism, f in sw["mechanisms"].items():
+        if f["diverged_at"] is not None:
+            outcome = f"DIVERGES at t = {f['diverged_at']:.3g} s"
+        else:
+            errs = ", ".join(f"{100 * e:.2g}%" for e in f["error"])
+            outcome = (f"bounded, peak {f['peak_output']:.3g} rad ({f['peak_ratio']:.3g} x "
+                       f"desired); error per segment (from {f['settle']:g} s after each "
+                       f"switch, relative to its desired peak) {errs}")
+        lines.append(f"  {mechanism}: {outcome}")
+        for reason in f["unsafe"]:
+            lines.append(f"    known before the run: {reason}")
     lines.append(f"Wrote {', '.join(summary['files'])} to {summary['out']} "
                  f"({summary['seconds']:.1f} s in all).")
     return "\n".join(lines)

@@ -1,0 +1,274 @@
+"""Switching a fitted network between its tasks in closed loop.
+
+The paper's architecture switches the bias alone: at a switch from task ``i`` to task
+``j`` the controller state is still ``x_eq,i``, so the command ``C x - C x_eq,j`` jumps
+by ``C (x_eq,i - x_eq,j)`` and the network travels to ``x_eq,j`` through intermediate
+gains ``D``.  Measured on the Fig. 2 fits, both are fatal: the jump is thousands of
+times the linear range, and on the straight path from ``z_i`` to ``z_j`` the frozen
+loops of the new plant are unstable for most pairs of tasks.
+:func:`transition_risks` computes these facts for the transitions of a run, and
+:func:`simulate_switching` warns about them before it simulates.
+
+Mechanisms (``mechanism=``):
+
+``"transfer"`` (default)
+    Bias switch with *bumpless transfer*, the standard remedy of switched control: at
+    the switch the network state jumps by ``x_eq,j - x_eq,i``, so that its deviation
+    from the active equilibrium, and with it the command, is continuous.  The network
+    never visits the intermediate gains, and each segment runs the new task's loop
+    from the carried-over plant state and controller deviation.  The state jump is the
+    one the bias switch asks the network to make slowly; it is made at once (a reset
+    of the state, with no change of ``W``, ``B``, ``C``).
+``"bias"``
+    The bias alone, the state kept (the paper's architecture, for comparison).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ._defaults import BLOWUP
+from ._validation import check_choice
+from .activation import sigmoid
+from .controller import NeuralController
+from .exceptions import InvalidInputError, UnsafeSwitchWarning
+from .loops import as_plants, neural_loop
+from .lti import spectral_abscissa
+from .simulation import SwitchingRun, pre_activation_peak
+from .simulation import simulate_switching as run_segments
+
+__all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "EXCURSION", "transition_risks",
+           "simulate_switching", "tracking"]
+
+#: The switching mechanisms (module docstring).
+MECHANISMS = ("transfer", "bias")
+
+DEFAULT_MECHANISM = "transfer"
+
+#: Points of the straight pre-activation path ``z_i -> z_j`` whose frozen loops are checked.
+PATH_POINTS = 21
+
+#: Pre-activation excursion beyond which a loop is taken to leave its linear range.  The
+#: softplus itself bends over about a unit, but the loop amplifies the bend: on the
+#: Fig. 2 fits the 1% linear range of :func:`mtcontrol.linear_range` ends at
+#: excursions of a few 1e-3.
+EXCURSION = 1e-3
+
+
+def _path_abscissa(neural, plant, z_from, z_to, points=PATH_POINTS):
+    """Largest pole real part of the loops of ``plant`` with the linearizations frozen
+    along the straight path ``z(l) = z_from + l (z_to - z_from)``, ``0 <= l <= 1``."""
+    return max(spectral_abscissa(neural_loop(plant, neural,
+                                             D=sigmoid(z_from + lam * (z_to - z_from))))
+               for lam in np.linspace(0.0, 1.0, points))
+
+
+def transition_risks(result, plants, tasks, *, impulse=0.0, input=0) -> list:
+    """What is known, before simulating, about each segment of a switching run.
+
+    For segment ``k`` (task ``j = tasks[k]``, entered from ``i = tasks[k-1]``):
+
+    - ``abscissa``: the largest pole real part of the new loop (its linearization);
+      ``>= 0`` is unsafe whatever the mechanism;
+    - ``impulse_excursion``: how far the segment's impulse moves the pre-activations
+      (``impulse`` times :func:`~mtcontrol.simulation.pre_activation_peak`); beyond
+      :data:`EXCURSION` the softplus bends and the loop leaves its linear range;
+    - for the bare bias switch: ``kick_excursion = max |W (x_eq,i - x_eq,j)|``, how far
+      the carried-over state sits from the new equilibrium in pre-activation units,
+      ``command_step = max |C (x_eq,i - x_eq,j)|``, and ``path_abscissa``, the largest
+      pole real part of the new plant's loop with the linearizations frozen along the
+      straight path from ``z_i`` to ``z_j`` (the network passes through intermediate
+      gains while it travels to ``x_eq,j``).
+
+    Parameters
+    ----------
+    result : FitResult
+    plants : sequence of control.StateSpace or (A, B, C)
+        One plant per task.
+    tasks : sequence of int
+        Active task per segment.
+    impulse : float
+        Impulse into the plant input at the start of each segment.
+    input : int
+        Plant input of the impulse.
+
+    Returns
+    -------
+    list of dict
+        One per segment: ``segment``, ``from`` (None for the first), ``to``, the figures
+        above and ``unsafe``, a dict mechanism -> list of reasons (sentences; empty when
+        nothing is known to go wrong).
+
+    Examples
+    --------
+    >>> risks = transition_risks(result, plants, [1, 3, 2], impulse=4e-3)  # doctest: +SKIP
+    >>> risks[1]["unsafe"]["bias"]                                        # doctest: +SKIP
+    """
+    P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
+    c, z, x_eq = result.controller, result.pre_activation, result.x_eq
+    T = np.linspace(0.0, 10.0, 1001)
+    out = []
+    for k, j in enumerate(tasks):
+        i = tasks[k - 1] if k else None
+        alpha = spectral_abscissa(neural_loop(P[j], c, D=result.D[j]))
+        excursion = (float(impulse * pre_activation_peak(P[j], c, result.D[j], T, input=input))
+                     if alpha < 0 and impulse else 0.0)
+        common = []
+        if alpha >= 0:
+            common.append(f"the loop of task {j} is unstable (max Re = {alpha:+.3g})")
+        if excursion > EXCURSION:
+            common.append(f"the impulse {impulse:.3g} moves task {j}'s pre-activations by "
+                          f"{excursion:.3g}, beyond the loop's linear range (~{EXCURSION:g})")
+        row = {"segment": k, "from": i, "to": j, "abscissa": float(alpha),
+               "impulse_excursion": excursion,
+               "unsafe": {"transfer": list(common), "bias": list(common)}}
+        if i is not None and i != j:
+            jump = x_eq[i] - x_eq[j]
+            row["kick_excursion"] = float(np.max(np.abs(c.W @ jump)))
+            row["command_step"] = float(np.max(np.abs(c.C @ jump)))
+            row["path_abscissa"] = float(_path_abscissa(c, P[j], z[i], z[j]))
+            if row["kick_excursion"] > EXCURSION:
+                row["unsafe"]["bias"].append(
+                    f"the state kept from task {i} sits {row['kick_excursion']:.3g} "
+                    f"(pre-activation units) from task {j}'s equilibrium: the command jumps "
+                    f"by {row['command_step']:.3g}")
+            if row["path_abscissa"] >= 0:
+                row["unsafe"]["bias"].append(
+                    f"on the way from task {i}'s gains to task {j}'s the frozen loops of "
+                    f"plant {j} are unstable (max Re up to {row['path_abscissa']:+.3g})")
+        out.append(row)
+    return out
+
+
+def simulate_switching(result, plants, tasks, switch_times, t_end, *, impulse,
+                       controllers=None, mechanism=DEFAULT_MECHANISM, input=0, points=400,
+                       blowup=None, warn=True) -> SwitchingRun:
+    """A run in which the plant and the task change at given instants.
+
+    Segment ``k`` runs task ``tasks[k]`` on ``[switch_times[k-1], switch_times[k])``:
+    plant ``plants[tasks[k]]`` in closed loop with the *nonlinear* network of bias
+    ``result.bias[tasks[k]]``; the plant state is carried over at the switches (the
+    plants must have equal state sizes) and an impulse of size ``impulse`` enters the
+    plant input at the start of every segment.  How the controller switches is
+    ``mechanism`` (module docstring).  Before simulating, every segment known to be
+    unsafe for the mechanism (:func:`transition_risks`) is reported with an
+    :class:`~mtcontrol.exceptions.UnsafeSwitchWarning` that says why.
+
+    Parameters
+    ----------
+    result : FitResult
+        The fit (its ``controller``, ``bias`` and ``x_eq``).
+    plants : sequence of control.StateSpace or (A, B, C)
+        One plant per task.
+    tasks : sequence of int
+        Active task per segment (``len(switch_times) + 1`` entries).
+    switch_times : sequence of float
+        Increasing instants in ``(0, t_end)``.
+    t_end : float
+        End of the run.
+    impulse : float
+        Size of the impulse at the start of each segment.
+    controllers : sequence of control.StateSpace, optional
+        The desired linear controllers, one per task: the same run with them (their
+        state carried over) gives ``y_desired`` on the same times.
+    mechanism : {"transfer", "bias"}
+        Switching mechanism.
+    input : int
+        Plant input of the impulses.
+    points : int
+        Output samples per segment.
+    blowup : float, optional
+        The neural run stops (``diverged_at``) once ``max |x_p|`` exceeds it (default
+        1000 times the plant state the impulse sets).
+    warn : bool
+        Issue the warnings about unsafe segments.
+
+    Returns
+    -------
+    SwitchingRun
+        ``t``, ``y``, ``y_desired`` (None without ``controllers``), ``diverged_at`` (None
+        if the run did not diverge), ``mechanism`` and ``risks``.
+
+    Examples
+    --------
+    >>> run = simulate_switching(result, plants, [1, 3, 2], [5.0, 10.0], 15.0,
+    ...                          impulse=4e-3, controllers=targets)  # doctest: +SKIP
+    >>> run.diverged_at is None                                     # doctest: +SKIP
+    True
+    """
+    if isinstance(result, NeuralController):
+        raise InvalidInputError("simulate_switching takes a FitResult; for a controller and "
+                                "its biases use mtcontrol.simulation.simulate_switching")
+    mechanism = check_choice("mechanism", mechanism, MECHANISMS)
+    if not (np.isfinite(impulse) and impulse >= 0):
+        raise InvalidInputError(f"impulse must be a finite number >= 0, got {impulse!r}")
+    P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
+    bad = [k for k in tasks if not 0 <= int(k) < result.M]
+    if bad:
+        raise InvalidInputError(f"task index {bad[0]} out of range for {result.M} tasks")
+    tasks = [int(k) for k in tasks]
+    risks = transition_risks(result, P, tasks, impulse=impulse, input=input)
+    if warn:
+        for r in risks:
+            for reason in r["unsafe"][mechanism]:
+                where = (f"switch {r['from']} -> {r['to']}" if r["from"] is not None
+                         else f"segment 0 (task {r['to']})")
+                warnings.warn(f"{where} is unsafe with mechanism {mechanism!r}: {reason}",
+                              UnsafeSwitchWarning, stacklevel=2)
+    if blowup is None:
+        kick = max(float(np.max(np.abs(impulse * Pi.B[:, input]))) for Pi in P)
+        blowup = BLOWUP * kick if kick > 0 else BLOWUP
+    run = run_segments(result.controller, result.bias, P, tasks, switch_times, t_end,
+                       impulse=impulse, input=input, controllers=controllers, points=points,
+                       blowup=blowup, transfer=mechanism == "transfer", x_eq=result.x_eq)
+    run.risks = risks
+    return run
+
+
+def tracking(run: SwitchingRun, *, settle=1.0) -> dict:
+    """How closely a switching run follows the desired switched loop.
+
+    Per segment: ``desired_peak`` (``max |y_desired|`` over the segment) and
+    ``error`` (``max |y - y_desired|`` from ``settle`` seconds after the segment's
+    start -- from its start for the first segment -- to its end, over
+    ``desired_peak``); over the run: ``peak_ratio`` (``max |y|`` over
+    ``max |y_desired|``).
+
+    Parameters
+    ----------
+    run : SwitchingRun
+        With ``y_desired`` (simulated with ``controllers``).
+    settle : float
+        Seconds after each switch that are not judged.
+
+    Returns
+    -------
+    dict
+        ``desired_peak``, ``error`` (lists, one per segment; ``inf`` for a segment the
+        run did not finish), ``peak_ratio`` (``inf`` once diverged), ``diverged_at``,
+        ``settle``.
+
+    Examples
+    --------
+    >>> tracking(run)["error"]  # doctest: +SKIP
+    """
+    if run.y_desired is None:
+        raise InvalidInputError("the run has no y_desired: simulate it with controllers=")
+    y, y_d, t_d = run.y[:, 0], run.y_desired[:, 0], run.t_desired
+    n = t_d.size // len(run.tasks)      # both runs sample each segment on the same grid
+    peaks, errors = [], []
+    for k in range(len(run.tasks)):
+        rows = np.arange(k * n, (k + 1) * n)
+        peak = float(np.max(np.abs(y_d[rows])))
+        peaks.append(peak)
+        judged = rows[t_d[rows] >= t_d[rows[0]] + (settle if k else 0.0)]
+        if judged[-1] >= y.size or (run.diverged_at is not None and judged[-1] >= y.size - 1):
+            errors.append(float("inf"))
+            continue
+        errors.append(float(np.max(np.abs(y[judged] - y_d[judged]))) / peak)
+    ratio = (float(np.max(np.abs(y)) / np.max(np.abs(y_d))) if run.diverged_at is None
+             else float("inf"))
+    return {"desired_peak": peaks, "error": errors, "peak_ratio": ratio,
+            "diverged_at": run.diverged_at, "settle": settle}
