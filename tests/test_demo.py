@@ -5,6 +5,7 @@ import json
 import control
 import numpy as np
 import pytest
+import scipy.integrate
 
 from mtcontrol.cli import main
 from mtcontrol.cli.demo import report
@@ -95,8 +96,89 @@ def test_demo_report_says_when_a_loop_is_unstable(demo):
     assert ("UNSTABLE" in text) == bool(unstable)
     for r in summary["closed_loop_fit"]["rows"] + summary["paper_fit"]["rows"]:
         assert r["plant"] in text
-    if summary["switching"]["diverged_at"] is not None:
-        assert "DIVERGES" in text
+    for mechanism, f in summary["switching"]["mechanisms"].items():
+        assert f"  {mechanism}: " in text
+        assert (f["diverged_at"] is not None) == (f"{mechanism}: DIVERGES" in text)
+
+
+@pytest.mark.slow
+def test_default_fit_covers_the_requested_output(demo):
+    # The default realization: every loop stays within 1% of its linearization for an
+    # impulse whose desired loop output peaks at 0.05 rad (mtcontrol.linear_range).
+    _, summary = demo
+    assert summary["output"] == 0.05
+    for r in summary["closed_loop_fit"]["rows"]:
+        assert r["linear_range_impulse"] >= 0.05 / r["peak_desired"], r["plant"]
+
+
+def _independent_impulse(W, B, C, d, x_eq, plant, size, T):
+    """The nonlinear loop's plant output for an impulse ``size``, integrated here from
+    the saved matrices alone: the equilibrium refined by Newton on x = softplus(W x + d),
+    then x_p' = A x_p + B_p C dx, dx' = -dx + softplus(z + W dx) - softplus(z) + B C_p x_p
+    with z = W x_eq + d (the deviation dx = x - x_eq, so that the large readout C does
+    not see the rounding of x_eq; the softplus increment as
+    log1p(sigmoid(z) expm1(W dx)), free of cancellation)."""
+    x = np.array(x_eq, dtype=float)
+    for _ in range(20):
+        u = W @ x + d
+        sig = 1.0 / (1.0 + np.exp(-u))
+        x = x - np.linalg.solve(np.eye(len(x)) - sig[:, None] * W, x - np.logaddexp(0.0, u))
+    z = W @ x + d
+    sig_z = 1.0 / (1.0 + np.exp(-z))
+    A_p, B_p, C_p = (np.asarray(M, dtype=float) for M in (plant.A, plant.B, plant.C))
+    n_p = A_p.shape[0]
+
+    def rhs(t, s):
+        xp, dx = s[:n_p], s[n_p:]
+        return np.concatenate([A_p @ xp + B_p @ (C @ dx),
+                               -dx + np.log1p(sig_z * np.expm1(W @ dx)) + B @ (C_p @ xp)])
+
+    def jac(t, s):
+        sig = 1.0 / (1.0 + np.exp(-(z + W @ s[n_p:])))
+        return np.block([[A_p, B_p @ C], [B @ C_p, -np.eye(len(x)) + sig[:, None] * W]])
+
+    s0 = np.concatenate([size * B_p[:, 0], np.zeros(len(x))])
+    # Per-component absolute tolerances from the size of B and of the impulse.
+    atol = np.concatenate([np.full(n_p, 1e-10 * size * np.abs(B_p).max()),
+                           np.full(len(x), 1e-10 * size * np.abs(B_p).max()
+                                   * np.abs(B).max())])
+    sol = scipy.integrate.solve_ivp(rhs, (T[0], T[-1]), s0, method="Radau", t_eval=T,
+                                    rtol=1e-9, atol=atol, jac=jac)
+    assert sol.success
+    return (C_p @ sol.y[:n_p])[0], 1.0 / (1.0 + np.exp(-z))
+
+
+@pytest.mark.slow
+def test_saved_default_fit_is_linear_at_005_rad_independently(demo):
+    out, summary = demo
+    data = json.loads((out / "result.json").read_text())
+    W, B, C = (np.array(data[k], dtype=float) for k in "WBC")
+    T = np.linspace(0.0, 10.0, 1001)
+    for i, (p, name) in enumerate(zip(data["info"]["plants"], PLANT_NAMES)):
+        P = control.ss(p["A"], p["B"], p["C"], 0)
+        t = data["targets"][i]
+        desired = control.feedback(P, control.ss(t["A"], t["B"], t["C"], 0), sign=1)
+        size = 0.05 / np.max(np.abs(np.ravel(control.impulse_response(desired, T).outputs)))
+        y_n, D = _independent_impulse(W, B, C, np.array(data["bias"][i]), data["x_eq"][i],
+                                      P, size, T)
+        lin = control.ss(-np.eye(len(D)) + D[:, None] * W, B, C, 0)
+        y_l = size * np.ravel(control.impulse_response(control.feedback(P, lin, sign=1),
+                                                       T).outputs)
+        assert np.max(np.abs(y_n - y_l)) <= 0.01 * np.max(np.abs(y_l)), name
+
+
+@pytest.mark.slow
+def test_default_switching_mechanism_tracks_the_desired_switched_loop(demo):
+    _, summary = demo
+    sw = summary["switching"]
+    assert sw["sequence"] == ["pendulum", "bicycle", "pendulum_friction"]
+    assert sw["peak_output_desired"] == pytest.approx(0.05, rel=1e-3)
+    f = sw["mechanisms"]["transfer"]
+    assert f["diverged_at"] is None and f["unsafe"] == []
+    assert max(f["error"]) <= 0.10            # from 1 s after each switch, per segment peak
+    assert f["peak_ratio"] <= 3.0
+    # The bare bias switch is flagged before the run.
+    assert sw["mechanisms"]["bias"]["unsafe"]
 
 
 def test_demo_cli_rejects_bad_arguments(capsys, tmp_path):

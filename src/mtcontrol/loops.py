@@ -168,8 +168,9 @@ def loop_errors(result, plants) -> dict:
             relative.append(np.inf)
             continue
         A_n, B_n, C_n = (np.asarray(M, dtype=float) for M in (neural.A, neural.B, neural.C))
+        # Balanced: a rescaled network (FitResult.rescaled) gives badly scaled loops.
         e = h2_squared(scipy.linalg.block_diag(A_d, A_n), np.vstack([B_d, B_n]),
-                        np.hstack([C_d, -C_n]))
+                       np.hstack([C_d, -C_n]), balance=True)
         errors.append(max(e, 0.0))
         relative.append(max(e, 0.0) / norm)
     return {"errors": errors, "relative_errors": relative, "abscissa": abscissa,

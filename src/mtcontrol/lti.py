@@ -24,8 +24,18 @@ __all__ = ["h2_squared", "gramians", "HSV_RTOL", "BalancedRealization",
 _EPS = np.finfo(float).eps
 
 
-def h2_squared(A, B, C) -> float:
-    """``tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for internal realizations)."""
+def h2_squared(A, B, C, *, balance=False) -> float:
+    """``tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for internal realizations).
+
+    ``balance=True`` first applies the diagonal similarity (powers of 2, exact) of
+    :func:`scipy.linalg.matrix_balance`: the Lyapunov solve is not invariant under
+    badly scaled coordinates (a network rescaled by ``s = 2^24`` has loop matrices with
+    entries ``1e10`` and ``1e-5``), the norm is.
+    """
+    if balance:
+        _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+        A = A * scale[None, :] / scale[:, None]
+        B, C = B / scale[:, None], C * scale[None, :]
     P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
     return float(np.trace(C @ P @ C.T))
 

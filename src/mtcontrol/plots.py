@@ -208,7 +208,7 @@ def switching_plot(path, sw, labels, N) -> Figure:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("plant output y (rad)")
     ax.set_title(f"Task switching, nonlinear network: an impulse of {sw['impulse_size']:.3g} "
-                 f"into the plant at each switch (first desired peak {sw['output']:g} rad)",
+                 f"into the plant at each segment start (first desired peak {sw['output']:g} rad)",
                  fontsize=10)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1,
               frameon=False)

@@ -50,11 +50,11 @@ DEFAULT_MECHANISM = "transfer"
 #: Points of the straight pre-activation path ``z_i -> z_j`` whose frozen loops are checked.
 PATH_POINTS = 21
 
-#: Pre-activation excursion beyond which a loop is taken to leave its linear range.  The
-#: softplus itself bends over about a unit, but the loop amplifies the bend: on the
-#: Fig. 2 fits the 1% linear range of :func:`mtcontrol.linear_range` ends at
-#: excursions of a few 1e-3.
-EXCURSION = 1e-3
+#: Pre-activation excursion beyond which a loop is taken to leave its linear range when
+#: the range itself is not given.  The softplus bends over about a unit, but the loop
+#: amplifies the bend: the 1% linear range of :func:`mtcontrol.linear_range` ends at
+#: excursions of 2e-3 to 1e-2 on the Fig. 2 fits.
+EXCURSION = 1e-2
 
 
 def _path_abscissa(neural, plant, z_from, z_to, points=PATH_POINTS):
@@ -65,7 +65,7 @@ def _path_abscissa(neural, plant, z_from, z_to, points=PATH_POINTS):
                for lam in np.linspace(0.0, 1.0, points))
 
 
-def transition_risks(result, plants, tasks, *, impulse=0.0, input=0) -> list:
+def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None) -> list:
     """What is known, before simulating, about each segment of a switching run.
 
     For segment ``k`` (task ``j = tasks[k]``, entered from ``i = tasks[k-1]``):
@@ -73,8 +73,9 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0) -> list:
     - ``abscissa``: the largest pole real part of the new loop (its linearization);
       ``>= 0`` is unsafe whatever the mechanism;
     - ``impulse_excursion``: how far the segment's impulse moves the pre-activations
-      (``impulse`` times :func:`~mtcontrol.simulation.pre_activation_peak`); beyond
-      :data:`EXCURSION` the softplus bends and the loop leaves its linear range;
+      (``impulse`` times :func:`~mtcontrol.simulation.pre_activation_peak`); the
+      impulse is unsafe beyond the task's linear range (``ranges``) or, without it,
+      beyond the excursion :data:`EXCURSION`;
     - for the bare bias switch: ``kick_excursion = max |W (x_eq,i - x_eq,j)|``, how far
       the carried-over state sits from the new equilibrium in pre-activation units,
       ``command_step = max |C (x_eq,i - x_eq,j)|``, and ``path_abscissa``, the largest
@@ -93,6 +94,9 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0) -> list:
         Impulse into the plant input at the start of each segment.
     input : int
         Plant input of the impulse.
+    ranges : LinearRange, optional
+        :func:`mtcontrol.linear_range` of ``result``: the impulse is then judged
+        against each task's measured range.
 
     Returns
     -------
@@ -118,9 +122,12 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0) -> list:
         common = []
         if alpha >= 0:
             common.append(f"the loop of task {j} is unstable (max Re = {alpha:+.3g})")
-        if excursion > EXCURSION:
+        if ranges is not None and alpha < 0 and impulse > ranges.impulse[j]:
+            common.append(f"the impulse {impulse:.3g} exceeds task {j}'s linear range "
+                          f"{ranges.impulse[j]:.3g} (within {ranges.tol:g} of linear)")
+        elif ranges is None and excursion > EXCURSION:
             common.append(f"the impulse {impulse:.3g} moves task {j}'s pre-activations by "
-                          f"{excursion:.3g}, beyond the loop's linear range (~{EXCURSION:g})")
+                          f"{excursion:.3g}, beyond the usual linear range (~{EXCURSION:g})")
         row = {"segment": k, "from": i, "to": j, "abscissa": float(alpha),
                "impulse_excursion": excursion,
                "unsafe": {"transfer": list(common), "bias": list(common)}}
@@ -144,7 +151,7 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0) -> list:
 
 def simulate_switching(result, plants, tasks, switch_times, t_end, *, impulse,
                        controllers=None, mechanism=DEFAULT_MECHANISM, input=0, points=400,
-                       blowup=None, warn=True) -> SwitchingRun:
+                       blowup=None, warn=True, ranges=None) -> SwitchingRun:
     """A run in which the plant and the task change at given instants.
 
     Segment ``k`` runs task ``tasks[k]`` on ``[switch_times[k-1], switch_times[k])``:
@@ -184,6 +191,8 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *, impulse,
         1000 times the plant state the impulse sets).
     warn : bool
         Issue the warnings about unsafe segments.
+    ranges : LinearRange, optional
+        The linear range of ``result``, to judge the impulse by (:func:`transition_risks`).
 
     Returns
     -------
@@ -209,7 +218,7 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *, impulse,
     if bad:
         raise InvalidInputError(f"task index {bad[0]} out of range for {result.M} tasks")
     tasks = [int(k) for k in tasks]
-    risks = transition_risks(result, P, tasks, impulse=impulse, input=input)
+    risks = transition_risks(result, P, tasks, impulse=impulse, input=input, ranges=ranges)
     if warn:
         for r in risks:
             for reason in r["unsafe"][mechanism]:
