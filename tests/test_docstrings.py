@@ -54,7 +54,6 @@ KNOWN_GAPS = {
     "mtcontrol.loops.loop_errors": "missing result, plants",
     "mtcontrol.lti.spectral_abscissa": "missing loop",
     "mtcontrol.simulation.nonlinear_impulse_response": "missing input",
-    "mtcontrol.simulation.simulate_switching": "missing input, rtol, atol, method",
     "mtcontrol.activation.softplus": "missing s",
     "mtcontrol.activation.sigmoid": "missing s",
     "mtcontrol.activation.logit": "missing p",

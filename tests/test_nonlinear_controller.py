@@ -119,6 +119,9 @@ def test_linear_range_scales_as_predicted(ranges, s):
     np.testing.assert_allclose(scaled.impulse, s * ranges.impulse, rtol=1e-6)
     np.testing.assert_allclose(scaled.output_peak, s * ranges.output_peak, rtol=1e-6)
     np.testing.assert_allclose(scaled.dynamic_range, ranges.dynamic_range, rtol=1e-6)
+    predicted = ranges.rescaled(s)
+    for key in ("impulse", "output_peak", "dynamic_range", "state_output"):
+        np.testing.assert_allclose(getattr(scaled, key), getattr(predicted, key), rtol=1e-6)
 
 
 def test_realize_reaches_the_requested_output(ranges):

@@ -18,7 +18,11 @@ import numpy as np
 from ._defaults import Z_MAX
 from ._progress import progress_callback
 from ._validation import check_positive_int, check_seed
+from .activation import sigmoid
 from .closed_loop_objective import ClosedLoopObjective
+from .controller import NeuralController
+from .exceptions import InvalidInputError
+from .loops import dynamic_range_estimate
 from .multitask_objective import MultiTaskObjective
 from .optimize import batch_bfgs
 from .results import STATUS_MESSAGES, FitResult
@@ -68,7 +72,7 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
 
 def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, weights=None,
                     z_max=Z_MAX, init=None, progress=False, stage_iter=30, max_stages=12,
-                    open_loop_maxiter=None) -> FitResult:
+                    open_loop_maxiter=None, dynamic_range_slack=None) -> FitResult:
     """Fit the neural controller so that its closed loops match the desired closed loops.
 
     Minimizes the :class:`ClosedLoopObjective` (the H2 distance between the loop of
@@ -100,6 +104,13 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
         BFGS iterations per continuation stage and the most stages per start.
     open_loop_maxiter : int, optional
         Iterations of the open-loop start fit (default ``maxiter``).
+    dynamic_range_slack : float, optional
+        Trade loop error for dynamic range (:func:`mtcontrol.linear_range`): among the
+        refined starts whose closed-loop cost is at most ``1 + dynamic_range_slack``
+        times the best, return the one whose worst loop has the largest
+        :func:`~mtcontrol.loops.dynamic_range_estimate` (default: the best cost).
+        The rescaling that sets the linear range cannot change the dynamic range; the
+        choice among fits can.  ``info["selection"]`` records the candidates.
 
     Returns
     -------
@@ -134,7 +145,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
             run = batch_bfgs(warm, random_starts(warm, restarts, rng),
                              maxiter=open_loop_maxiter or maxiter, callback=callback)
             starts = run.x
-        stabilized, used = [], 0
+        stabilized, used, selection = [], 0, None
         for theta in starts:
             th, nit = _stabilize(objective, theta, stage_iter=stage_iter,
                                  max_stages=max_stages, callback=callback)
@@ -145,6 +156,8 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
             run = batch_bfgs(objective, np.vstack(stabilized), maxiter=maxiter,
                              callback=callback)
             best = int(np.argmin(run.cost))
+            if dynamic_range_slack is not None:
+                best, selection = _select_dynamic_range(objective, run, dynamic_range_slack)
             theta, converged, nit = run.x[best], bool(run.converged[best]), int(run.nit[best])
             history, start_costs = run.history, run.cost.tolist()
         else:
@@ -157,6 +170,8 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
     info.update({"stabilized_starts": len(stabilized), "starts": len(starts),
                  "start_costs": start_costs, "continuation_iterations": used,
                  "restarts": restarts, "maxiter": maxiter})
+    if selection is not None:
+        info["selection"] = selection
     result = FitResult.from_objective(open_obj, theta, method="closed-loop", seed=seed,
                                       converged=converged, nit=nit, history=history,
                                       start_time=start_time, info=info)
@@ -166,6 +181,28 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
         result.message = (f"{STATUS_MESSAGES[2]}; returned the best open-loop start, whose "
                           f"loops are NOT all stable (largest pole real parts {abscissa})")
     return result
+
+
+def _select_dynamic_range(objective, run, slack):
+    """Index of the refined start with the largest worst-loop dynamic-range estimate
+    among those within ``1 + slack`` of the best closed-loop cost, and the record."""
+    slack = float(slack)
+    if not (slack >= 0 and np.isfinite(slack)):
+        raise InvalidInputError(f"dynamic_range_slack must be a finite number >= 0, got {slack!r}")
+    costs = np.asarray(run.cost, dtype=float)
+    T = np.linspace(0.0, 10.0, 501)
+    estimates = []
+    for k in np.flatnonzero(costs <= (1 + slack) * np.min(costs)):
+        W, B, C, z = objective.unpack(run.x[k])
+        neural = NeuralController(W, B, C)
+        worst = min(dynamic_range_estimate(P, neural, sigmoid(z[i]), T)
+                    for i, P in enumerate(objective.plants))
+        estimates.append((worst, int(k)))
+    worst, best = max(estimates)
+    return best, {"slack": slack, "best_cost": float(np.min(costs)),
+                  "chosen_cost": float(costs[best]),
+                  "candidates": [{"start": k, "cost": float(costs[k]),
+                                  "dynamic_range_estimate": e} for e, k in estimates]}
 
 
 def closed_loop_info(objective: ClosedLoopObjective, theta) -> dict:

@@ -70,7 +70,7 @@ SETTLE = 1.0
 
 def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delta=1e-2,
              horizon=10.0, progress=False, open_loop_maxiter=1000, max_extra_order=3,
-             plots=True, output=DEFAULT_OUTPUT) -> dict:
+             plots=True, output=DEFAULT_OUTPUT, dynamic_range_slack=None) -> dict:
     """Run the demo and write its files; returns the summary (also ``summary.json``).
 
     Parameters
@@ -103,6 +103,9 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
         Plant-output peak (rad) of the desired loops that the default realization
         (:func:`mtcontrol.realization.realize`) makes every linear range cover; also
         the size of the switching experiment's disturbance.
+    dynamic_range_slack : float, optional
+        Passed to :func:`mtcontrol.fit_closed_loop`: trade loop error (cost up to
+        ``1 + slack`` times the best) for dynamic range.
 
     Returns
     -------
@@ -129,7 +132,8 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     for N in range(order, order + max_extra_order + 1):
         closed = fit_closed_loop(targets, plant_list, N, seed=seed, maxiter=maxiter,
                                  restarts=restarts, weights="relative", z_max=z_max,
-                                 progress=progress, open_loop_maxiter=open_loop_maxiter)
+                                 progress=progress, open_loop_maxiter=open_loop_maxiter,
+                                 dynamic_range_slack=dynamic_range_slack)
         attempts.append({"N": N, "stable": bool(closed.info["closed_loop_stable"]),
                          "abscissa": closed.info["closed_loop_abscissa"]})
         if closed.info["closed_loop_stable"]:
@@ -138,9 +142,9 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
 
     paper.save(out / "result_paper.json")
     fitted = closed
-    closed = _realized(fitted, plant_list, targets, T, delta, output)
+    closed, ranges = _realized(fitted, plant_list, targets, T, delta, output)
     closed.save(out / "result.json")
-    rows_closed, curves_closed = evaluate(closed, plant_list, names, T, delta)
+    rows_closed, curves_closed = evaluate(closed, plant_list, names, T, delta, ranges=ranges)
     rows_paper, curves_paper = evaluate(paper, plant_list, names, T, delta)
     switching = switching_run(closed, plant_list, targets, names, output=output)
 
@@ -157,10 +161,12 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
         "order_requested": order, "order_used": closed.N, "attempts": attempts,
         "seed": seed, "restarts": restarts, "maxiter": maxiter, "z_max": z_max,
         "delta": delta, "horizon": horizon, "plants": names,
+        "dynamic_range_slack": dynamic_range_slack,
         "closed_loop_fit": {"rows": rows_closed, "seconds": closed_seconds,
                             "message": closed.message,
                             "stable": bool(closed.info["closed_loop_stable"]),
-                            "realization": closed.info.get("realization")},
+                            "realization": closed.info.get("realization"),
+                            "selection": closed.info.get("selection")},
         "paper_fit": {"rows": rows_paper, "seconds": paper_seconds, "message": paper.message,
                       "stable": all(r["stable"] for r in rows_paper)},
         "output": output,
@@ -175,15 +181,17 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
 
 
 def _realized(result, plants, targets, T, delta, output):
-    """The default realization of the fit (:func:`mtcontrol.realization.realize`), or
-    the fit itself if a loop is unstable (no rescaling gives it a linear range)."""
+    """The default realization of the fit (:func:`mtcontrol.realization.realize`) and
+    its linear range, or the fit itself and None if a loop is unstable (no rescaling
+    gives it a linear range)."""
     if not result.info.get("closed_loop_stable", True):
-        return result
+        return result, None
     ranges = linear_range(result, plants, T=T, excursion=delta)
-    return realize(result, plants, targets, output=output, T=T, ranges=ranges)
+    new = realize(result, plants, targets, output=output, T=T, ranges=ranges)
+    return new, ranges.rescaled(new.info["realization"]["scale"])
 
 
-def evaluate(result, plants, names, T, delta):
+def evaluate(result, plants, names, T, delta, *, ranges=None):
     """Per-plant diagnostics and impulse-response curves of one fit.
 
     ``result`` is the fit, ``plants`` its plants (named ``names``), ``T`` the time grid
@@ -191,10 +199,12 @@ def evaluate(result, plants, names, T, delta):
     search tries (:func:`mtcontrol.linear_range`).  Returns ``(rows, curves)``: a dict
     per plant (the loop table, with the linear range and dynamic range) and
     ``(y_desired, y_linearized, y_nonlinear)`` per plant, the nonlinear response per
-    unit impulse at the linear-range impulse.
+    unit impulse at the linear-range impulse.  ``ranges`` is the fit's
+    :class:`~mtcontrol.realization.LinearRange` when already known.
     """
     errs = loop_errors(result, plants)
-    ranges = linear_range(result, plants, T=T, excursion=delta)
+    if ranges is None:
+        ranges = linear_range(result, plants, T=T, excursion=delta)
     rows, curves = [], []
     c = result.controller
     for i, (name, (desired, neural)) in enumerate(zip(names, loops(result, plants))):

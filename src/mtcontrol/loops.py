@@ -28,7 +28,7 @@ from .lti import h2_squared, spectral_abscissa
 from .targets import Plant, Target, as_plant
 
 __all__ = ["as_plants", "as_controller", "loop_matrices", "feedback_loop", "neural_loop",
-           "loops", "loop_errors"]
+           "loops", "loop_errors", "dynamic_range_estimate"]
 
 
 def as_plants(plants, M=None, *, m=None, p=None) -> list[Plant]:
@@ -175,3 +175,52 @@ def loop_errors(result, plants) -> dict:
         relative.append(max(e, 0.0) / norm)
     return {"errors": errors, "relative_errors": relative, "abscissa": abscissa,
             "stable": bool(np.all(np.array(abscissa) < 0))}
+
+
+def dynamic_range_estimate(plant, neural: NeuralController, D, T) -> float:
+    """A linear estimate of a loop's dynamic range (:func:`mtcontrol.linear_range`).
+
+    The linear range ends where the pre-activation excursion ``max_h |(W dx)_h|`` reaches
+    a few 1e-3 (the measured 1% point on the Fig. 2 fits), so the dynamic range is about
+    that excursion times ``peak |y| / (peak |W dx| * peak |y_state|)`` of the linearized
+    loop, per unit impulse (``y``, ``W dx``) and per unit controller-state perturbation
+    in the worst coordinate (``y_state``).  This returns the ratio; like the dynamic
+    range it does not change under a scalar rescaling.
+
+    Parameters
+    ----------
+    plant : control.StateSpace or (A, B, C)
+    neural : NeuralController
+    D : (N,) array_like
+        The task's gains.
+    T : 1-D array
+        Uniform time grid of the responses.
+
+    Returns
+    -------
+    float
+        0 for an unstable loop.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from mtcontrol import NeuralController, benchmark_plants
+    >>> c = NeuralController([[-4.0, 0.0], [0.0, -4.0]], [[1.0], [1.0]], [[-1.0, -1.0]])
+    >>> dynamic_range_estimate(benchmark_plants()["bicycle"], c, [0.5, 0.5],
+    ...                        np.linspace(0, 5, 501)) > 0
+    True
+    """
+    loop = neural_loop(plant, neural, D=np.asarray(D, dtype=float))
+    A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
+    if spectral_abscissa(loop) >= 0:
+        return 0.0
+    n_p, N = A.shape[0] - neural.N, neural.N
+    E = scipy.linalg.expm(A * (T[1] - T[0]))
+    X = np.hstack([B[:, :1], np.vstack([np.zeros((n_p, N)), np.eye(N)])])
+    y, z, y_state = np.max(np.abs(C @ X[:, :1])), 0.0, np.max(np.abs(C @ X[:, 1:]))
+    for _ in range(1, len(T)):
+        X = E @ X
+        y = max(y, float(np.max(np.abs(C @ X[:, :1]))))
+        z = max(z, float(np.max(np.abs(neural.W @ X[n_p:, :1]))))
+        y_state = max(y_state, float(np.max(np.abs(C @ X[:, 1:]))))
+    return y / (z * y_state) if z > 0 and y_state > 0 else 0.0

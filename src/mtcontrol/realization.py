@@ -78,6 +78,15 @@ class LinearRange:
     error: np.ndarray
     tol: float
 
+    def rescaled(self, s) -> LinearRange:
+        """The linear range of ``result.rescaled(s)`` for a scalar ``s > 0``, without
+        simulating: the nonlinear loop with impulse ``s a`` has exactly ``s`` times the
+        plant output of the loop with impulse ``a``, so impulses, peaks and the
+        state-perturbation output scale by ``s`` and the dynamic range is unchanged."""
+        s = check_positive_float("s", s)
+        return LinearRange(self.impulse * s, self.output_peak * s, self.dynamic_range.copy(),
+                           self.state_output * s, self.error.copy(), self.tol)
+
     def to_dict(self) -> dict:
         """The figures as lists (JSON-ready)."""
         return {"impulse": self.impulse.tolist(), "output_peak": self.output_peak.tolist(),

@@ -6,6 +6,7 @@ import argparse
 
 from .._validation import check_positive_float, check_positive_int
 from ..demo import run_demo
+from ..exceptions import InvalidInputError
 from ..realization import DEFAULT_OUTPUT
 from .common import format_table
 
@@ -40,6 +41,10 @@ def register(sub) -> None:
                         "linear range must cover (the default realization rescales the "
                         "network to reach it) and the switching run's disturbance")
     p.add_argument("--horizon", type=float, default=10.0, help="impulse-response horizon (s)")
+    p.add_argument("--dynamic-range-slack", type=float, default=None, metavar="X",
+                   help="trade loop error for dynamic range: among the fitted starts whose "
+                        "closed-loop cost is within 1 + X of the best, keep the one with the "
+                        "largest dynamic range (default: the best cost)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.set_defaults(func=run)
 
@@ -49,10 +54,13 @@ def run(args) -> int:
         check_positive_int(f"--{name}", getattr(args, name))
     for name in ("z_max", "delta", "horizon", "output"):
         check_positive_float(f"--{name.replace('_', '-')}", getattr(args, name))
+    if args.dynamic_range_slack is not None and not args.dynamic_range_slack >= 0:
+        raise InvalidInputError("--dynamic-range-slack must be a number >= 0, got "
+                                f"{args.dynamic_range_slack!r}")
     summary = run_demo(args.out, order=args.order, seed=args.seed, restarts=args.restarts,
                        maxiter=args.maxiter, z_max=args.z_max, delta=args.delta,
                        horizon=args.horizon, progress=not args.no_progress,
-                       output=args.output)
+                       output=args.output, dynamic_range_slack=args.dynamic_range_slack)
     print(report(summary))
     return 0
 
@@ -96,6 +104,11 @@ def report(summary) -> str:
                      "UNSTABLE: a small H2 error of the controller does not guarantee a "
                      "stable closed loop (the paper gives no such guarantee).")
     lines.append("")
+    sel = cl.get("selection")
+    if sel:
+        lines.append(f"Dynamic-range selection (slack {sel['slack']:g}): kept a start of "
+                     f"closed-loop cost {sel['chosen_cost']:.3g} against the best "
+                     f"{sel['best_cost']:.3g}.")
     real = cl.get("realization")
     if real:
         lines.append(f"Realization: the closed-loop fit rescaled by s = {real['scale']:.4g} "
