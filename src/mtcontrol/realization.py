@@ -82,7 +82,17 @@ class LinearRange:
         """The linear range of ``result.rescaled(s)`` for a scalar ``s > 0``, without
         simulating: the nonlinear loop with impulse ``s a`` has exactly ``s`` times the
         plant output of the loop with impulse ``a``, so impulses, peaks and the
-        state-perturbation output scale by ``s`` and the dynamic range is unchanged."""
+        state-perturbation output scale by ``s`` and the dynamic range is unchanged.
+
+        Parameters
+        ----------
+        s : float
+            The scalar scale of :meth:`mtcontrol.FitResult.rescaled`.
+
+        Returns
+        -------
+        LinearRange
+        """
         s = check_positive_float("s", s)
         return LinearRange(self.impulse * s, self.output_peak * s, self.dynamic_range.copy(),
                            self.state_output * s, self.error.copy(), self.tol)
