@@ -18,9 +18,10 @@ from mtcontrol import (
     transition_risks,
 )
 from mtcontrol.activation import logit
+from mtcontrol.closed_loop_fit import fit_closed_loop
 from mtcontrol.controller import NeuralController
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.loops import loops
+from mtcontrol.loops import dynamic_range_estimate, loops
 from mtcontrol.lti import h2_squared, impulse_response
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
 from mtcontrol.results import FitResult
@@ -185,3 +186,27 @@ def test_switching_bad_input():
         simulate_switching(r.controller, plants(), [0, 1], [1.0], 2.0, impulse=0.0)
     with pytest.raises(InvalidInputError, match="impulse"):
         simulate_switching(r, plants(), [0, 1], [1.0], 2.0, impulse=-1.0)
+
+
+# -- the dynamic-range option of the closed-loop fit ---------------------------------------
+
+def test_dynamic_range_estimate_is_invariant_under_scalar_rescaling():
+    r = small_result()
+    for i, P in enumerate(plants()):
+        e = dynamic_range_estimate(P, r.controller, r.D[i], T)
+        assert e > 0
+        assert dynamic_range_estimate(P, r.rescaled(2.0 ** 20).controller, r.D[i], T) == \
+            pytest.approx(e, rel=1e-6)
+
+
+def test_dynamic_range_slack_keeps_the_best_estimate_within_the_slack():
+    targets = [CONTROLLERS[n] for n in NAMES]
+    r = fit_closed_loop(targets, plants(), 2, seed=1, restarts=3, maxiter=40,
+                        open_loop_maxiter=40, weights="relative", dynamic_range_slack=1e6)
+    sel = r.info["selection"]
+    best = max(sel["candidates"], key=lambda c: c["dynamic_range_estimate"])
+    assert sel["chosen_cost"] == best["cost"] <= (1 + 1e6) * sel["best_cost"]
+    assert r.info["closed_loop_cost"] == pytest.approx(sel["chosen_cost"], rel=1e-9)
+    with pytest.raises(InvalidInputError, match="dynamic_range_slack"):
+        fit_closed_loop(targets, plants(), 2, restarts=1, maxiter=5, open_loop_maxiter=5,
+                        dynamic_range_slack=-1.0)
