@@ -204,10 +204,11 @@ def dynamic_range_estimate(plant, neural: NeuralController, D, T) -> float:
     Examples
     --------
     >>> import numpy as np
-    >>> from mtcontrol import NeuralController, benchmark_plants
-    >>> c = NeuralController([[-4.0, 0.0], [0.0, -4.0]], [[1.0], [1.0]], [[-1.0, -1.0]])
-    >>> dynamic_range_estimate(benchmark_plants()["bicycle"], c, [0.5, 0.5],
-    ...                        np.linspace(0, 5, 501)) > 0
+    >>> from mtcontrol import NeuralController, benchmark_controllers, benchmark_plants
+    >>> K = benchmark_controllers()["pendulum"]       # realized exactly at D = 0.5
+    >>> c = NeuralController((np.asarray(K.A) + np.eye(2)) / 0.5, K.B, K.C)
+    >>> dynamic_range_estimate(benchmark_plants()["pendulum"], c, [0.5, 0.5],
+    ...                        np.linspace(0, 10, 1001)) > 0
     True
     """
     loop = neural_loop(plant, neural, D=np.asarray(D, dtype=float))

@@ -44,7 +44,7 @@ def register(sub) -> None:
     p.add_argument("--dynamic-range-slack", type=float, default=None, metavar="X",
                    help="trade loop error for dynamic range: among the fitted starts whose "
                         "closed-loop cost is within 1 + X of the best, keep the one with the "
-                        "largest dynamic range (default: the best cost)")
+                        "largest dynamic range; unset: the best cost")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.set_defaults(func=run)
 
