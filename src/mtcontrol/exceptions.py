@@ -9,7 +9,8 @@ Catching ``MtcontrolError`` catches exactly what this package raises.
 from __future__ import annotations
 
 __all__ = ["MtcontrolError", "InvalidInputError", "NotHurwitzError", "EquilibriumError",
-           "TaskError", "ClusterError", "MissingDependencyError", "ConvergenceWarning"]
+           "TaskError", "ClusterError", "MissingDependencyError", "ConvergenceWarning",
+           "UnsafeSwitchWarning"]
 
 
 class MtcontrolError(Exception):
@@ -42,3 +43,8 @@ class MissingDependencyError(MtcontrolError, ImportError):
 
 class ConvergenceWarning(UserWarning):
     """An optimizer stopped before its convergence test was met."""
+
+
+class UnsafeSwitchWarning(UserWarning):
+    """A requested task switch is known to take the nonlinear loop out of the range in
+    which it behaves like its linearizations (:func:`mtcontrol.simulate_switching`)."""
