@@ -302,8 +302,10 @@ def test_9_dask_faults_are_one_line_and_leave_nothing(tmp_path, monkeypatch, cap
 
 
 def test_10_ctrl_c_in_fit_is_one_line_and_exit_130(tmp_path):
+    # A shell starts background jobs with SIGINT ignored, and children inherit that:
+    # restore the default so that the child sees Ctrl-C as a terminal user's fit would.
     proc = start(["fit", "--random", "6", "-N", "4", "--maxiter", "100000", "--progress"],
-                 tmp_path)
+                 tmp_path, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen = b""
     while b"]" not in seen.rpartition(b"\r")[2]:  # the optimizer runs: its bar is drawn
         seen += os.read(proc.stderr.fileno(), 1)
