@@ -152,7 +152,10 @@ def balanced_realization(A, B, C, *, rtol=HSV_RTOL) -> BalancedRealization:
     Ab, Bb, Cb, sig, discarded = _square_root_step(A, B, C, rtol=rtol)
     R = sig.size
     if R:
-        A2, B2, C2, sig2, _ = _square_root_step(Ab, Bb, Cb, R=R)
+        # The second pass keeps R states; when rounding leaves one of its singular values
+        # at zero the pass is rejected below, so its divisions by zero are expected.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            A2, B2, C2, sig2, _ = _square_root_step(Ab, Bb, Cb, R=R)
         if np.all(np.isfinite(A2)) and sig2[-1] > rtol * sig2[0]:
             Ab, Bb, Cb, sig = A2, B2, C2, sig2
     return BalancedRealization(Ab, Bb, Cb, sig, discarded, float(rtol))
