@@ -186,9 +186,9 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     else:
         restarts = restarts or 8
         maxiter = maxiter or (2000 if method == "bfgs" else 20000)
+    inits = [] if init is None else list(init) if isinstance(init, (list, tuple)) else [init]
     check_fit_memory([t.n for t in targets], N, targets[0].m, targets[0].p,
-                     restarts + (0 if init is None else len(init) if isinstance(
-                         init, (list, tuple)) else 1), method, max_memory)
+                     restarts + len(inits), method, max_memory)
     status(progress, f"fit: preparing {len(targets)} targets and {restarts} starts (N = {N})")
     objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
     rng = np.random.default_rng(seed)
@@ -200,13 +200,12 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
                                       z_scale=3.0)])[:restarts]
     else:
         x0 = random_starts(objective, restarts, rng)
-    if init is not None:
-        inits = init if isinstance(init, (list, tuple)) else [init]
+    if inits:
         extra = np.vstack([initial_point(objective, i)[None] for i in inits])
         bad = np.flatnonzero(~np.isfinite(objective.evaluate(extra)[0]))
         if bad.size:
-            raise InvalidInputError(f"init {int(bad[0])}: some -I + D_i W is not Hurwitz, so its "
-                             "cost is infinite and it cannot start a fit")
+            raise InvalidInputError(f"init {int(bad[0])}: some -I + D_i W is not Hurwitz, so "
+                                    "its cost is infinite and it cannot start a fit")
         x0 = np.vstack([x0, extra])
 
     info = {"restarts": restarts, "maxiter": maxiter}
