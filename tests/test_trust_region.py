@@ -10,7 +10,7 @@ from mtcontrol._trust_region import (
     ArrowFactor,
     ArrowModel,
     arrow_fd_hessian,
-    arrow_step_cholesky,
+    more_sorensen_step,
     steihaug_step,
 )
 from mtcontrol.multitask_objective import MultiTaskObjective
@@ -81,7 +81,7 @@ def test_arrow_step_is_the_dense_trust_region_step(seed, rank, radius):
     rng = np.random.default_rng(seed)
     H, F = random_arrow(rng, 6, 2, 5, rank)
     g = rng.standard_normal(H.shape[0])
-    out = arrow_step_cholesky(F, g, radius)
+    out = more_sorensen_step(F, g, radius)
     p_exact, pred_exact = exact_step(H, g, radius)
     if out is None:  # the hard case: the caller falls back to Steihaug's method
         return

@@ -20,7 +20,7 @@ memory ``s^2 + M b s + M b^2 + rank P`` per run instead of ``P^2`` -- and solves
 trust-region subproblem either by More and Sorensen's iteration on structured
 factorizations (:class:`ArrowFactor`: block eigendecompositions, a Schur complement
 on the shared block, Woodbury for the rank-one terms and Haynsworth's inertia formula;
-:func:`arrow_step_cholesky`, about ``M b s^2 + s^3 / 3`` flops a factorization) or
+:func:`more_sorensen_step`, about ``M b s^2 + s^3 / 3`` flops a factorization) or
 approximately by Steihaug's truncated conjugate gradients, which need only products
 with the model (:func:`steihaug_step`).  :func:`choose_solver` is the rule between
 these and the dense path of :mod:`mtcontrol.optimize`.
@@ -34,10 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dpotrf as potrf
 from scipy.linalg.lapack import dpotrs as potrs
+from scipy.linalg.lapack import dtrtrs as trtrs
 
 __all__ = ["Arrow", "ArrowModel", "SOLVERS", "ARROW_MIN_PARAMS", "ARROW_OVERHEAD",
            "CG_MIN_SHARED", "CG_MAXITER", "choose_solver", "arrow_fd_hessian",
-           "arrow_to_dense", "ArrowFactor", "arrow_step_cholesky", "steihaug_step"]
+           "arrow_to_dense", "ArrowFactor", "DenseFactor", "more_sorensen_step", "steihaug_step"]
 
 #: Subproblem solvers of :func:`mtcontrol.optimize.batch_trust_region`.
 SOLVERS = ("dense", "arrow", "cg")
@@ -263,22 +264,63 @@ class ArrowFactor:
             x = x - self.AU @ (V @ ((V.T @ (self.U.T @ x)) / ev))
         return x
 
+    def inverse_quadratic(self, p):
+        """``p^T (H + sigma I)^-1 p`` at the factorized shift."""
+        return p @ self.solve(p)
 
-def arrow_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=16):
-    """One run's trust-region step for ``H`` (an :class:`ArrowFactor`) by More and
-    Sorensen's iteration on structured factorizations.
 
-    The iteration of the dense solver of :func:`mtcontrol.optimize.batch_trust_region`
-    (the Newton step where ``H`` is positive definite and the step fits, else a shift
-    ``sigma`` with ``| |p(sigma)| - delta | <= rtol delta`` by safeguarded Newton steps on
+class DenseFactor:
+    """A dense symmetric ``H`` with the interface of :class:`ArrowFactor`, for
+    :func:`more_sorensen_step`: one Cholesky factorization of ``H + sigma I`` per shift."""
+
+    def __init__(self, H):
+        self.H, self.base = H, H.diagonal().copy()
+        self.shifted = H.copy()
+        self.shifted_diagonal = np.einsum("ii->i", self.shifted)  # a writable view
+
+    def diagonal(self):
+        """The diagonal of ``H``."""
+        return self.base
+
+    def norm_bound(self):
+        """``||H||_1``, an upper bound on every ``|eigenvalue|`` of ``H``."""
+        return np.abs(self.H).sum(axis=0).max()
+
+    def times(self, v):
+        """``H v``."""
+        return self.H @ v
+
+    def factor(self, sigma):
+        """Factorize ``H + sigma I``; returns whether it is positive definite."""
+        self.shifted_diagonal[:] = self.base + sigma
+        self.L, info = potrf(self.shifted, lower=1, clean=1)
+        return info == 0
+
+    def solve(self, r):
+        """``(H + sigma I)^-1 r`` at the factorized shift."""
+        return potrs(self.L, r, lower=1)[0]
+
+    def inverse_quadratic(self, p):
+        """``p^T (H + sigma I)^-1 p = |L^-1 p|^2`` at the factorized shift."""
+        q = trtrs(self.L, p, lower=1)[0]
+        return q @ q
+
+
+def more_sorensen_step(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=16):
+    """One run's trust-region step by More and Sorensen's iteration (1983).
+
+    Solves ``min g.p + p.H p / 2`` subject to ``|p| <= delta``: the Newton step where
+    ``H`` is positive definite and the step fits, else a shift ``sigma`` with
+    ``| |p(sigma)| - delta | <= rtol delta`` by safeguarded Newton steps on
     ``1/delta - 1/|p(sigma)|``, bracketed by More and Sorensen's bounds and started from
-    ``sigma0``), with ``H + sigma I`` factorized on its structure
-    (:meth:`ArrowFactor.factor`); ``|L^-1 p|^2`` of the Newton update is ``p^T (H +
-    sigma I)^-1 p``.
+    ``sigma0`` (the previous iteration's shift).  ``H`` brings its own factorization of
+    ``H + sigma I``: on the arrow structure (:class:`ArrowFactor`) or dense
+    (:class:`DenseFactor`, a few Cholesky factorizations: several times cheaper than an
+    eigendecomposition for 30-100 parameters).
 
     Parameters
     ----------
-    H : ArrowFactor
+    H : ArrowFactor or DenseFactor
     g : (P,) ndarray
     delta : float
     sigma0 : float
@@ -290,7 +332,8 @@ def arrow_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=16):
     -------
     tuple or None
         ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle (the
-        hard case), for which the caller falls back to Steihaug's method.
+        hard case), for which the caller falls back to another solver (Steihaug's method
+        on the arrow, an eigendecomposition when dense).
     """
     gnorm = math.sqrt(g @ g)
     hnorm = H.norm_bound()
@@ -314,8 +357,7 @@ def arrow_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=16):
             hi = sigma
         else:
             lo = sigma
-        qq = p @ H.solve(p)
-        trial = sigma + (pnorm * pnorm / qq) * (pnorm - delta) / delta
+        trial = sigma + (pnorm * pnorm / H.inverse_quadratic(p)) * (pnorm - delta) / delta
         if not lo < trial < hi:
             trial = bisect(lo, hi)
         if hi - lo <= 1e-14 * max(hi, 1.0):
@@ -380,7 +422,7 @@ class ArrowModel:
     with the entries off the arrow dropped, were measured to end at costs up to a
     thousand times higher), in memory ``s^2 + M b s + M b^2 + rank P`` per run instead
     of ``P^2``.  A run whose ``rank`` columns are used up must be refreshed
-    (:attr:`full`).  ``solver`` is ``"arrow"`` (:func:`arrow_step_cholesky`, falling
+    (:attr:`full`).  ``solver`` is ``"arrow"`` (:func:`more_sorensen_step`, falling
     back to Steihaug's method in the hard case) or ``"cg"`` (:func:`steihaug_step`).
     """
 
@@ -451,7 +493,7 @@ class ArrowModel:
         pt, predicted = np.empty((R, P)), np.empty(R)
         for j, k in enumerate(rows):
             H = self.factor(k, sc[j])
-            out = (arrow_step_cholesky(H, gs[j], delta[j], shift[k])
+            out = (more_sorensen_step(H, gs[j], delta[j], shift[k])
                    if self.solver == "arrow" else None)
             if out is None:
                 pt[j], predicted[j] = steihaug_step(H.times, gs[j], delta[j])

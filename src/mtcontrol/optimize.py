@@ -21,22 +21,20 @@ every accepted iterate stays feasible.  Nothing here knows what is being optimiz
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf as potrf
-from scipy.linalg.lapack import dpotrs as potrs
-from scipy.linalg.lapack import dtrtrs as trtrs
 
 from mtcontrol._trust_region import (
     ARROW_MIN_PARAMS,
     SOLVERS,
     Arrow,
     ArrowModel,
+    DenseFactor,
     arrow_fd_hessian,
     arrow_to_dense,
     choose_solver,
+    more_sorensen_step,
 )
 
 __all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
@@ -273,55 +271,14 @@ CHOLESKY_MIN_PARAMS = 30
 
 
 def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
-    """One run's trust-region step by Cholesky factorizations (More and Sorensen, 1983).
-
-    Solves ``min g.p + p.H p / 2`` subject to ``|p| <= delta`` like
-    :func:`_trust_region_steps`, but with a few factorizations of ``H + sigma I``
-    instead of an eigendecomposition (several times cheaper for the 30-100 parameters
-    of a fit): the Newton step where ``H`` is positive definite and the step fits, else
-    a ``sigma`` with ``| |p(sigma)| - delta | <= rtol delta`` by safeguarded Newton
-    iterations on ``1/delta - 1/|p(sigma)|``, bracketed by the bounds of More and
-    Sorensen and started from ``sigma0`` (the previous iteration's shift).
+    """One run's trust-region step on a dense ``H`` by Cholesky factorizations
+    (:func:`~mtcontrol._trust_region.more_sorensen_step`).
 
     Returns ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle
     (the hard case, where ``g`` is nearly orthogonal to the lowest eigenvector), for
     which the caller falls back to the eigendecomposition.
     """
-    gnorm = math.sqrt(g @ g)
-    hnorm = np.abs(H).sum(axis=0).max()
-    base = H.diagonal().copy()
-    lo = max(0.0, -base.min(), gnorm / delta - hnorm)
-    hi = gnorm / delta + hnorm
-    sigma = min(max(sigma0, lo), hi)
-    Hs = H.copy()
-    diag = np.einsum("ii->i", Hs)  # a writable view of the diagonal
-
-    def bisect(lo, hi):  # More and Sorensen's safeguard when Newton leaves the bracket
-        return max(math.sqrt(lo * hi), lo + 0.01 * (hi - lo))
-
-    for _ in range(maxit):
-        diag[:] = base + sigma
-        L, info = potrf(Hs, lower=1, clean=1)
-        if info != 0:  # not positive definite: the shift is below -lambda_min
-            lo = sigma
-            sigma = bisect(lo, hi)
-            continue
-        p = potrs(L, -g, lower=1)[0]
-        pnorm = math.sqrt(p @ p)
-        if (sigma == 0.0 and pnorm <= delta) or abs(pnorm - delta) <= rtol * delta:
-            return p, -(g @ p + 0.5 * p @ (H @ p)), sigma
-        if pnorm < delta:
-            hi = sigma
-        else:
-            lo = sigma
-        q = trtrs(L, p, lower=1)[0]
-        trial = sigma + (pnorm * pnorm / (q @ q)) * (pnorm - delta) / delta
-        if not lo < trial < hi:
-            trial = bisect(lo, hi)
-        if hi - lo <= 1e-14 * max(hi, 1.0):
-            break
-        sigma = trial
-    return None
+    return more_sorensen_step(DenseFactor(H), g, delta, sigma0, rtol, maxit)
 
 
 def _subproblem_steps(Hs, gs, delta, shift, idx):
