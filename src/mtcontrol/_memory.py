@@ -14,9 +14,13 @@ optimizers, for the largest batch of parameter vectors one call evaluates:
   gradient descent.
 
 The trust region evaluates ``restarts * P`` points in one batch when it forms its
-finite-difference Hessians; the other methods evaluate about ``2 restarts``.  The
-coefficients were checked against the peak resident memory of real fits
-(``benchmarks/memory_estimate.py``).
+finite-difference Hessians on the dense path; the other methods evaluate about
+``2 restarts``.  The coefficients were checked against the peak resident memory of real
+fits (``benchmarks/memory_estimate.py``).  From 128 parameters on the fit takes
+structured finite differences (``s + b`` gradients per point), keeps no ``P x P``
+matrices on the arrow and CG paths, and the objective evaluates large batches in
+chunks, none of which the estimate counts: there it is an upper bound, and a loose one
+(6.2 GiB for (M, N) = (5, 32) with 4 starts, against 538 MB measured).
 """
 
 from __future__ import annotations
