@@ -19,7 +19,7 @@ finite-difference Hessians on the dense path; the other methods evaluate about
 fits (``benchmarks/memory_estimate.py``).  From 128 parameters on the fit takes
 structured finite differences (``s + b`` gradients per point), keeps no ``P x P``
 matrices on the arrow and CG paths, and the objective evaluates large batches in
-chunks, none of which the estimate counts: there it is an upper bound, and a loose one
+chunks, none of which the estimate counts: there it overstates the need, by far
 (6.2 GiB for (M, N) = (5, 32) with 4 starts, against 538 MB measured).
 """
 
