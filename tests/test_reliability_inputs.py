@@ -21,6 +21,7 @@ from mtcontrol.exceptions import InvalidInputError
 from mtcontrol.io import load_targets, save_targets
 from mtcontrol.multitask_objective import MultiTaskObjective
 from mtcontrol.results import FitResult
+from mtcontrol.starts import default_budget
 from mtcontrol.sweep import Task, read_rows, run_sweep
 
 
@@ -61,10 +62,26 @@ def test_6_the_estimate_tracks_the_measured_peak_of_the_arrays():
     finally:
         tracemalloc.stop()
     assert 0.5 < estimate / peak < 3.0, (estimate, peak)
-    # Growing N or M grows the estimate; the limit is checked against it.
-    assert fit_memory_estimate([2] * 40, 3, 1, 1, 8, "multistart") > estimate
-    assert fit_memory_estimate([2] * 80, 2, 1, 1, 8, "multistart") > estimate
+    # Growing N or M on one optimizer path grows the estimate; the limit is checked
+    # against it.
+    assert fit_memory_estimate([2] * 10, 3, 1, 1, 8, "multistart") > fit_memory_estimate(
+        [2] * 10, 2, 1, 1, 8, "multistart")
+    assert fit_memory_estimate([2] * 50, 2, 1, 1, 8, "multistart") > estimate
     assert check_fit_memory([2] * 40, 2, 1, 1, 8, "multistart", None) == estimate
+
+
+@pytest.mark.parametrize("M, N, limit_gib", [(1000, 2, 2), (50, 16, 1), (5, 32, 1)])
+def test_6_default_fits_that_run_are_not_refused(M, N, limit_gib):
+    # From 128 parameters on the finite differences take s + b gradients per start and
+    # the objective evaluates in chunks: these fits peak at 0.25-1.1 GiB above the import
+    # (benchmarks/memory_estimate.py); under the old all-at-once batches the estimate
+    # of the (1000, 2) fit was over 100 GiB.
+    restarts = default_budget(M, N)[0]
+    assert fit_memory_estimate([2] * M, N, 1, 1, restarts, "multistart") < limit_gib * 2.0 ** 30
+
+
+def test_6_an_impossible_order_is_still_refused_on_any_machine():
+    assert fit_memory_estimate([2] * 3, 1000, 1, 1, 4, "multistart") > 2.0 ** 40
 
 
 # -- 7. loaders validate shape, type and consistency ---------------------------------

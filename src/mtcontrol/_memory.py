@@ -2,21 +2,34 @@
 
 The estimate (:func:`fit_memory_estimate`) adds up the dominant arrays of the batched
 objective (:class:`~mtcontrol.multitask_objective.MultiTaskObjective`) and of the
-optimizers, for the largest batch of parameter vectors one call evaluates:
+optimizers at their peak, for ``K`` starts, ``M`` targets, ``P`` parameters of which
+``s = N^2 + N m + p N`` are shared and ``b = N`` per task:
 
-* per group of ``G`` targets of state size ``n``, built once: the real map of the
+* per group of targets of state size ``n``, built once: the real map of the
   eigenvalue pairs, ``4 N^2 (n + N)`` floats;
-* per parameter vector and task: the linearization, its eigenvectors and their
-  inverse (about ``88 N^2`` bytes) and the complex Gramian blocks of the eigenbasis
-  solve (about ``16 [(n + N)(6 N + 5 m) + 3 (N + p)(N + m)]`` bytes);
-* per start: ``P x P`` matrices of the optimizer (``P`` parameters) at its peak:
-  five for the trust region (its finite-difference Hessian) and for BFGS, one for
-  gradient descent.
+* the objective's working arrays per parameter vector and task -- the linearization,
+  its eigenvectors and their inverse (about ``88 N^2`` bytes) and the complex Gramian
+  blocks of the eigenbasis solve (about ``16 [(n + N)(6 N + 5 m) + 3 (N + p)(N + m)]``
+  bytes) -- for at most one chunk of vectors: the objective evaluates a large batch
+  in chunks of :data:`~mtcontrol.multitask_objective.CHUNK_ENTRIES` entries
+  ``K M N^2``; its outputs (cost, gradient, task costs) for the whole batch;
+* the trust region's finite-difference Hessians, the largest batch: ``P`` gradients
+  per start below :data:`~mtcontrol.optimize.ARROW_MIN_PARAMS` parameters, ``s + b``
+  from there on (the arrow structure), with four arrays of that many gradients;
+* its models: five ``P x P`` matrices per start (the model, its finite-difference
+  refresh and the subproblem's copies) where the solver
+  (:func:`~mtcontrol.optimize.choose_solver`) is dense, else three times the
+  ``s^2 + M b s + M b^2 + 50 P`` numbers of an arrow model with its SR1 terms (the
+  model and the block factorizations of a subproblem);
+* the structured start (:func:`~mtcontrol.starts.structured_starts`, the default
+  method only): the balanced truncation of the parallel system of all targets, of
+  order ``sum n_i``, about 33 dense matrices of that order at its peak (measured at
+  M = 250-1000);
+* BFGS: about ``2 K`` vectors per objective call and five ``P x P`` matrices per
+  start (its inverse Hessian and the updates' temporaries); gradient descent one.
 
-The trust region evaluates ``restarts * P`` points in one batch when it forms its
-finite-difference Hessians; the other methods evaluate about ``2 restarts``.  The
-coefficients were checked against the peak resident memory of real fits
-(``benchmarks/memory_estimate.py``).
+The coefficients were checked against the peak resident memory above the import of
+real fits at sizes up to (M, N) = (50, 16) and (5, 32) (``benchmarks/memory_estimate.py``).
 """
 
 from __future__ import annotations
@@ -25,6 +38,8 @@ import math
 import os
 
 from .exceptions import InvalidInputError
+from .multitask_objective import CHUNK_ENTRIES
+from .optimize import ARROW_MIN_PARAMS, Arrow, choose_solver
 
 __all__ = ["fit_memory_estimate", "check_fit_memory", "available_memory", "format_bytes"]
 
@@ -79,15 +94,25 @@ def fit_memory_estimate(state_sizes, N: int, m: int, p: int, restarts: int,
         Bytes.
     """
     M = len(state_sizes)
-    P = N * N + N * m + p * N + M * N
+    s, b = N * N + N * m + p * N, N
+    P = s + M * b
     groups = set(state_sizes)
     fixed = 8.0 * 4 * N * N * sum(n + N for n in groups)
     per_point = sum(88.0 * N * N + 16.0 * ((n + N) * (6 * N + 5 * m) + 3 * (N + p) * (N + m))
-                    for n in state_sizes) + 8.0 * 3 * P
-    # Points per objective call, and P x P matrices per start at the peak.
-    batch, matrices = {"multistart": (restarts * P, 5), "bfgs": (2 * restarts, 5)}.get(
-        method, (2 * restarts, 1))
-    return fixed + batch * per_point + matrices * 8.0 * restarts * P * P
+                    for n in state_sizes)
+    if method == "multistart":
+        # The finite-difference Hessians of all starts form the largest batch.
+        batch = restarts * (P if P < ARROW_MIN_PARAMS else s + b)
+        if choose_solver(P, Arrow(s, b)) == "dense":
+            models = 5.0 * P * P
+        else:
+            models = 3.0 * (s * s + M * b * s + M * b * b + 50 * P)
+        arrays = 4.0 * batch * P + restarts * models + 33.0 * sum(state_sizes) ** 2
+    else:
+        batch = 2 * restarts
+        arrays = (5.0 if method == "bfgs" else 1.0) * restarts * P * P
+    chunk = min(batch, max(1, CHUNK_ENTRIES // (M * N * N)))
+    return fixed + chunk * per_point + 8.0 * (batch * (P + M + 1) + arrays)
 
 
 def check_fit_memory(state_sizes, N, m, p, restarts, method, max_memory="auto") -> float:

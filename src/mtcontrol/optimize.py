@@ -42,7 +42,7 @@ from mtcontrol._trust_region import (
 __all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
            "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
            "CHOLESKY_MIN_PARAMS", "SinhCoordinates", "Arrow", "SOLVERS",
-           "choose_solver"]
+           "choose_solver", "ARROW_MIN_PARAMS"]
 
 
 @dataclass
