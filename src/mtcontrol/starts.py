@@ -113,9 +113,10 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
 #: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
 #: target sets so that a fit takes at most about 1/20 of the naive multistart's time
 #: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
-#: At (10, 8) this last row reached costs 30-500 times below the best of 8 naive BFGS
-#: runs in about 1/11 of their time; 2 starts x 200 iterations took 1/12 to 1/50 of
-#: their time but ended 19 times above them on one of two sets (``benchmarks/scaling.py``).
+#: At (10, 8) this last row reached a median cost 1/60 of the best of 8 naive BFGS
+#: runs (7 unseen sets; 2 of them above it) in about 1/12 of their time; 4 x 250, 4 x 200
+#: and 2 x 200 took 1/20 to 1/50 of their time on the sets where BFGS is slow but ended
+#: 4-19 times above it there (``benchmarks/scaling.py``, ``benchmarks/RESULTS.md``).
 BUDGETS = (
     (2, None, 32, 600),
     (4, 6, 8, 600),
