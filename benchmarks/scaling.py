@@ -19,7 +19,8 @@ Two parts, both on ``random_targets(M, n=2, seed=...)`` (SISO):
     ``scipy.optimize.minimize`` BFGS runs, ``maxiter=3000``) and the default fit, one
     after the other in this process: cost ratio ``q = fit / naive`` and time ratio
     ``t = fit / naive``, with their medians over the sets (bar: median q <= 1, median
-    t <= 1/20).
+    t <= 1/20); ``--budgets default,4x250`` fits each set at several budgets (starts x
+    iterations) after its one naive run.
 
 Run single-threaded (as the other benchmarks)::
 
@@ -129,10 +130,16 @@ def grid(Ms, Ns, limit, log=print):
     return {"rows": rows, "skipped": skipped, "exponents": exps}
 
 
-def naive(configs, sets, restarts=8, maxiter=3000, first=0, log=print):
+def _budget_name(budget):
+    return "default" if budget is None else f"{budget[0]}x{budget[1]}"
+
+
+def naive(configs, sets, restarts=8, maxiter=3000, first=0, budgets=(None,), log=print):
+    """Naive multistart once per set, then the fit at each budget (``None``: the
+    default; else ``(restarts, maxiter)``) right after it, in this process."""
     rows = []
-    log(f"{'M':>2} {'N':>2} {'set':>3}  {'naive best':>11} {'fit':>11} {'q':>7}  "
-        f"{'naive s':>8} {'fit s':>7} {'t':>7}")
+    log(f"{'M':>2} {'N':>2} {'set':>3} {'budget':>8}  {'naive best':>11} {'fit':>11} "
+        f"{'q':>7}  {'naive s':>8} {'fit s':>7} {'t':>7}")
     for M, N in configs:
         for j in range(first, first + sets):
             targets = as_targets(random_targets(M, seed=SET_SEED_BASE + j))
@@ -140,27 +147,32 @@ def naive(configs, sets, restarts=8, maxiter=3000, first=0, log=print):
                 warnings.simplefilter("ignore")  # SciPy's near-singular Lyapunov notes
                 best, naive_s, _ = naive_fit(targets, N, restarts=restarts, maxiter=maxiter,
                                              seed=j)
-            t0 = time.perf_counter()
-            res = fit(targets, N, seed=j)
-            fit_s = time.perf_counter() - t0
-            row = {"M": M, "N": N, "set": j, "naive_cost": best, "fit_cost": res.cost,
-                   "q": res.cost / best, "naive_seconds": naive_s, "fit_seconds": fit_s,
-                   "t": fit_s / naive_s}
-            rows.append(row)
-            log(f"{M:>2} {N:>2} {j:>3}  {best:>11.4e} {res.cost:>11.4e} {row['q']:>7.3f}  "
-                f"{naive_s:>8.1f} {fit_s:>7.2f} {row['t']:>7.4f}")
+            for budget in budgets:
+                kw = {} if budget is None else {"restarts": budget[0], "maxiter": budget[1]}
+                t0 = time.perf_counter()
+                res = fit(targets, N, seed=j, **kw)
+                fit_s = time.perf_counter() - t0
+                row = {"M": M, "N": N, "set": j, "budget": _budget_name(budget),
+                       "naive_cost": best, "fit_cost": res.cost, "q": res.cost / best,
+                       "naive_seconds": naive_s, "fit_seconds": fit_s, "t": fit_s / naive_s}
+                rows.append(row)
+                log(f"{M:>2} {N:>2} {j:>3} {row['budget']:>8}  {best:>11.4e} "
+                    f"{res.cost:>11.4e} {row['q']:>7.3f}  {naive_s:>8.1f} {fit_s:>7.2f} "
+                    f"{row['t']:>7.4f}")
     summary = []
-    log("\nper (M, N): median q (<= 1), median t (<= 1/20)")
+    log("\nper (M, N) and budget: median q (<= 1), median t (<= 1/20)")
     for M, N in configs:
-        q = np.array([r["q"] for r in rows if (r["M"], r["N"]) == (M, N)])
-        t = np.array([r["t"] for r in rows if (r["M"], r["N"]) == (M, N)])
-        s = {"M": M, "N": N, "sets": int(q.size), "median_q": float(np.median(q)),
-             "max_q": float(q.max()), "median_t": float(np.median(t))}
-        s["pass"] = bool(s["median_q"] <= 1 and s["median_t"] <= 0.05)
-        summary.append(s)
-        log(f"  M={M} N={N}: {q.size} sets  median q {s['median_q']:.3g} (max {s['max_q']:.3g})"
-            f"  median t {s['median_t']:.4f} (1/{1 / s['median_t']:.0f})  "
-            f"{'PASS' if s['pass'] else 'FAIL'}")
+        for budget in map(_budget_name, budgets):
+            mine = [r for r in rows if (r["M"], r["N"], r["budget"]) == (M, N, budget)]
+            q, t = np.array([r["q"] for r in mine]), np.array([r["t"] for r in mine])
+            s = {"M": M, "N": N, "budget": budget, "sets": int(q.size),
+                 "median_q": float(np.median(q)), "max_q": float(q.max()),
+                 "median_t": float(np.median(t))}
+            s["pass"] = bool(s["median_q"] <= 1 and s["median_t"] <= 0.05)
+            summary.append(s)
+            log(f"  M={M} N={N} {budget}: {q.size} sets  median q {s['median_q']:.3g} "
+                f"(max {s['max_q']:.3g})  median t {s['median_t']:.4f} "
+                f"(1/{1 / s['median_t']:.0f})  {'PASS' if s['pass'] else 'FAIL'}")
     return {"rows": rows, "summary": summary}
 
 
@@ -178,6 +190,9 @@ def main(argv=None):
     n.add_argument("--first-set", type=int, default=0,
                    help="index j of the first set (seed 100 + j)")
     n.add_argument("--configs", default=",".join(f"{M}x{N}" for M, N in NAIVE_CONFIGS))
+    n.add_argument("--budgets", default="default",
+                   help="comma-separated budgets to fit after each naive run: 'default' "
+                        "or RESTARTSxMAXITER (e.g. default,4x250)")
     n.add_argument("--json", metavar="PATH")
     c = sub.add_parser("cell", help="one grid cell as JSON (used by grid)")
     c.add_argument("M", type=int)
@@ -193,7 +208,9 @@ def main(argv=None):
                       args.cell_seconds)
     else:
         configs = [tuple(int(v) for v in c.split("x")) for c in args.configs.split(",")]
-        report = naive(configs, args.sets, first=args.first_set)
+        budgets = [None if b == "default" else tuple(int(v) for v in b.split("x"))
+                   for b in args.budgets.split(",")]
+        report = naive(configs, args.sets, first=args.first_set, budgets=budgets)
     print(f"load average {os.getloadavg()[0]:.2f} at end")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))
