@@ -275,7 +275,9 @@ class DenseFactor:
 
     def __init__(self, H):
         self.H, self.base = H, H.diagonal().copy()
-        self.shifted = H.copy()
+        # Fortran order: LAPACK's own, so that each factorization copies it plainly
+        # instead of transposing it (a third of a Cholesky's time at 160 parameters).
+        self.shifted = np.array(H, order="F")
         self.shifted_diagonal = np.einsum("ii->i", self.shifted)  # a writable view
 
     def diagonal(self):
@@ -293,7 +295,9 @@ class DenseFactor:
     def factor(self, sigma):
         """Factorize ``H + sigma I``; returns whether it is positive definite."""
         self.shifted_diagonal[:] = self.base + sigma
-        self.L, info = potrf(self.shifted, lower=1, clean=1)
+        # (Without clean, the upper triangle of L is left as it was: the solves below
+        # read only the lower one.)
+        self.L, info = potrf(self.shifted, lower=1, clean=0)
         return info == 0
 
     def solve(self, r):
@@ -492,7 +496,7 @@ class ArrowModel:
         R, P = gs.shape
         pt, predicted = np.empty((R, P)), np.empty(R)
         for j, k in enumerate(rows):
-            H = self.factor(k, sc[j])
+            H = self.factor(k, None if sc is None else sc[j])
             out = (more_sorensen_step(H, gs[j], delta[j], shift[k])
                    if self.solver == "arrow" else None)
             if out is None:

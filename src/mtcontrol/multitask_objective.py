@@ -42,9 +42,12 @@ CONSISTENCY_TOL = 1e-9
 #: :meth:`MultiTaskObjective.evaluate` works through a batch in chunks of at most this
 #: many entries ``K * M * N^2`` of the linearizations: its temporaries (eigenvector
 #: matrices, their inverses, the Gramian factors) take about 15 such arrays, so a chunk
-#: needs about 120 MiB whatever the batch (a finite-difference Hessian of a large fit
-#: sends thousands of vectors at once).
-CHUNK_ENTRIES = 2 ** 20
+#: needs about 15 MiB whatever the batch (a finite-difference Hessian of a large fit
+#: sends thousands of vectors at once).  Chunks of this size stay in cache: a batch of
+#: 1216 vectors at (M, N) = (5, 16) took 0.38 ms a vector against 0.54 ms in chunks of
+#: 2^20 entries.  (Chunking changes no gradient; a cost by at most an ulp, as any batch
+#: size does, through the product with the weights.)
+CHUNK_ENTRIES = 2 ** 17
 
 
 def _eig_with_inverse(A):

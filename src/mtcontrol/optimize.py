@@ -338,10 +338,11 @@ class _DenseModel:
         r = y - self.times(rows, step)
         den = np.einsum("kp,kp->k", r, step)
         upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
-        self.H[rows[upd]] += r[upd, :, None] * r[upd, None, :] / den[upd, None, None]
+        for k, rk, dk in zip(rows[upd], r[upd], den[upd]):  # in place: no (R, P, P) copies
+            self.H[k] += np.multiply.outer(rk, rk) / dk
 
     def steps(self, rows, gs, sc, delta, shift):
-        Hs = self.H[rows] * sc[:, :, None] * sc[:, None, :]
+        Hs = self.H[rows] if sc is None else self.H[rows] * sc[:, :, None] * sc[:, None, :]
         return _subproblem_steps(Hs, gs, delta, shift, rows)
 
 
@@ -440,9 +441,13 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         if idx.size == 0:
             break
         xa, ga = x[idx], g[idx]
-        sc = 1.0 + np.abs(xa) if scaled else np.ones_like(xa)
-        pt, predicted = model.steps(idx, ga * sc, sc, delta[idx], shift)
-        step = pt * sc
+        if scaled:
+            sc = 1.0 + np.abs(xa)
+            pt, predicted = model.steps(idx, ga * sc, sc, delta[idx], shift)
+            step = pt * sc
+        else:  # (the steps in plain p: no products with ones)
+            pt, predicted = model.steps(idx, ga, None, delta[idx], shift)
+            step = pt
         ft, gt = objective.evaluate(xa + step)
         finite = np.isfinite(ft)
         with np.errstate(divide="ignore", invalid="ignore"):
