@@ -18,7 +18,7 @@ from mtcontrol.lti import kron_sum as _kron_sum
 from mtcontrol.lti import solve_kron as _solve_kron
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
 from mtcontrol.results import STATUS_MESSAGES, FitResult
-from mtcontrol.simulation import nonlinear_impulse_response, simulate_switching
+from mtcontrol.simulation import nonlinear_impulse_response, simulate_segments
 from mtcontrol.starts import random_starts
 from mtcontrol.targets import random_targets
 
@@ -131,7 +131,7 @@ def test_switching_state_is_continuous_and_only_the_bias_changes():
     biases = np.stack([neural.bias_for(np.full(2, D))[0] for D in (0.5, 0.49999)])
     plants = [PLANTS["pendulum"], PLANTS["pendulum_friction"]]
     tasks = [0, 1, 0]
-    run = simulate_switching(neural, biases, plants, tasks, [2.0, 4.0], 6.0, impulse=1e-7,
+    run = simulate_segments(neural, biases, plants, tasks, [2.0, 4.0], 6.0, impulse=1e-7,
                              controllers=[CONTROLLERS["pendulum"],
                                           CONTROLLERS["pendulum_friction"]], points=200)
     assert run.diverged_at is None
@@ -155,7 +155,7 @@ def test_switching_state_is_continuous_and_only_the_bias_changes():
 def test_switching_between_identical_tasks_has_no_transient():
     neural = realization("pendulum")
     d = neural.bias_for(np.full(2, 0.5))[0]
-    run = simulate_switching(neural, np.stack([d, d]), [PLANTS["pendulum"]] * 2, [0, 1, 0],
+    run = simulate_segments(neural, np.stack([d, d]), [PLANTS["pendulum"]] * 2, [0, 1, 0],
                              [1.0, 2.0], 3.0, impulse=0.0, points=50)
     assert np.max(np.abs(run.y)) < 1e-12
     np.testing.assert_allclose(run.x, np.broadcast_to(neural.equilibrium(d), run.x.shape),
@@ -165,7 +165,7 @@ def test_switching_between_identical_tasks_has_no_transient():
 def test_switching_reports_divergence():
     neural = realization("pendulum")
     d = neural.bias_for(np.full(2, 0.5))[0]
-    run = simulate_switching(neural, np.stack([d, d]),
+    run = simulate_segments(neural, np.stack([d, d]),
                              [PLANTS["pendulum"], PLANTS["bicycle"]], [0, 1], [1.0], 30.0,
                              impulse=1e-3, blowup=1.0)
     assert run.diverged_at is not None and run.diverged_at > 1.0
@@ -178,13 +178,13 @@ def test_switching_bad_input():
     d = neural.bias_for(np.full(2, 0.5))[0]
     plants = [PLANTS["pendulum"], PLANTS["bicycle"]]
     with pytest.raises(ValueError, match="tasks"):
-        simulate_switching(neural, np.stack([d, d]), plants, [0, 1], [1.0, 2.0], 3.0)
+        simulate_segments(neural, np.stack([d, d]), plants, [0, 1], [1.0, 2.0], 3.0)
     with pytest.raises(ValueError, match="increasing"):
-        simulate_switching(neural, np.stack([d, d]), plants, [0, 1], [4.0], 3.0)
+        simulate_segments(neural, np.stack([d, d]), plants, [0, 1], [4.0], 3.0)
     with pytest.raises(ValueError, match="out of range"):
-        simulate_switching(neural, np.stack([d, d]), plants, [0, 2], [1.0], 3.0)
+        simulate_segments(neural, np.stack([d, d]), plants, [0, 2], [1.0], 3.0)
     with pytest.raises(ValueError, match="one plant per target"):
-        simulate_switching(neural, np.stack([d, d]), plants[:1], [0, 1], [1.0], 3.0)
+        simulate_segments(neural, np.stack([d, d]), plants[:1], [0, 1], [1.0], 3.0)
 
 
 # -- the closed-loop objective -------------------------------------------------------

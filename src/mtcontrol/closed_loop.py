@@ -22,7 +22,7 @@ MOVED = {
     "nonlinear_impulse_response": "simulation.nonlinear_impulse_response",
     "pre_activation_peak": "simulation.pre_activation_peak",
     "SwitchingRun": "simulation.SwitchingRun",
-    "simulate_switching": "simulation.simulate_switching",
+    "simulate_switching": "simulation.simulate_segments",
     "ClosedLoopObjective": "closed_loop_objective.ClosedLoopObjective",
     "fit_closed_loop": "closed_loop_fit.fit_closed_loop",
     "closed_loop_info": "closed_loop_fit.closed_loop_info",

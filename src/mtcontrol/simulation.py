@@ -6,7 +6,7 @@ command of the neural controller is ``u = C x - C x_eq + w``.
 
 :func:`nonlinear_impulse_response` integrates one loop with the network itself,
 :func:`pre_activation_peak` says how far a unit impulse pushes the pre-activations, and
-:func:`simulate_switching` runs one experiment in which the plant changes at given
+:func:`simulate_segments` runs one experiment in which the plant changes at given
 instants and the controller changes only its bias.
 """
 
@@ -19,6 +19,7 @@ import scipy.integrate
 import scipy.linalg
 
 from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
+from ._deprecation import forward
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
@@ -27,7 +28,7 @@ from .lti import time_grid
 from .targets import Plant, as_plant
 
 __all__ = ["nonlinear_impulse_response", "pre_activation_peak", "SwitchingRun",
-           "simulate_switching"]
+           "simulate_segments"]
 
 
 def _blowup_event(n_p, limit):
@@ -185,7 +186,7 @@ def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0) -> fl
 
 @dataclass
 class SwitchingRun:
-    """The result of :func:`simulate_switching`.
+    """The result of :func:`simulate_segments`.
 
     Attributes
     ----------
@@ -233,10 +234,10 @@ class SwitchingRun:
     risks: list = field(default_factory=list)
 
 
-def simulate_switching(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
-                       *, impulse=0.0, input=0, controllers=None, points=400,
-                       rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
-                       method=STIFF_METHOD, transfer=False, x_eq=None) -> SwitchingRun:
+def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
+                      *, impulse=0.0, input=0, controllers=None, points=400,
+                      rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
+                      method=STIFF_METHOD, transfer=False, x_eq=None) -> SwitchingRun:
     """One run in which the plant changes at given instants and the controller switches
     only its bias.
 
@@ -382,3 +383,11 @@ def _linear_switching(plants, controllers, tasks, edges, impulse, input, points)
         ts.append(t)
         ys.append(out)
     return np.concatenate(ts), np.vstack(ys)
+
+
+def __getattr__(name):
+    # mtcontrol 0.2.0 called simulate_segments "simulate_switching"; that name now means the
+    # mechanism-aware run of mtcontrol.switching, so the old one forwards with a warning.
+    if name == "simulate_switching":
+        return forward("mtcontrol.simulation.simulate_switching", "simulation.simulate_segments")
+    raise AttributeError(f"module 'mtcontrol.simulation' has no attribute {name!r}")

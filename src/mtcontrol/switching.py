@@ -36,8 +36,7 @@ from .controller import NeuralController
 from .exceptions import InvalidInputError, UnsafeSwitchWarning
 from .loops import as_plants, neural_loop
 from .lti import spectral_abscissa
-from .simulation import SwitchingRun, pre_activation_peak
-from .simulation import simulate_switching as run_segments
+from .simulation import SwitchingRun, pre_activation_peak, simulate_segments
 
 __all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "EXCURSION", "transition_risks",
            "simulate_switching", "tracking"]
@@ -204,7 +203,7 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     -----
     The form of mtcontrol 0.2.0, ``simulate_switching(neural, biases, plants, tasks,
     switch_times, t_end, ...)`` with a :class:`~mtcontrol.NeuralController` first, still
-    works for one release (forwarded to :func:`mtcontrol.simulation.simulate_switching`,
+    works for one release (forwarded to :func:`mtcontrol.simulation.simulate_segments`,
     the bias-only switch, with a ``DeprecationWarning``).
 
     Examples
@@ -217,14 +216,14 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     if isinstance(result, NeuralController):
         warnings.warn("simulate_switching(neural, biases, ...) is deprecated and will be "
                       "removed in the next release; use simulate_switching(result, ...) or "
-                      "mtcontrol.simulation.simulate_switching", DeprecationWarning,
+                      "mtcontrol.simulation.simulate_segments", DeprecationWarning,
                       stacklevel=2)
         options = {k: v for k, v in (("impulse", impulse), ("controllers", controllers),
                                      ("input", input), ("points", points),
                                      ("blowup", blowup)) if v is not None}
         options.setdefault("impulse", 0.0)
-        return run_segments(result, plants, tasks, switch_times, t_end, *legacy,
-                            **options, **legacy_options)
+        return simulate_segments(result, plants, tasks, switch_times, t_end, *legacy,
+                                 **options, **legacy_options)
     if legacy or legacy_options:
         extra = list(legacy_options) or [f"{len(legacy)} extra positional argument(s)"]
         raise InvalidInputError(f"simulate_switching got unexpected {extra[0]!r}")
@@ -249,7 +248,7 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     if blowup is None:
         kick = max(float(np.max(np.abs(impulse * Pi.B[:, input]))) for Pi in P)
         blowup = BLOWUP * kick if kick > 0 else BLOWUP
-    run = run_segments(result.controller, result.bias, P, tasks, switch_times, t_end,
+    run = simulate_segments(result.controller, result.bias, P, tasks, switch_times, t_end,
                        impulse=impulse, input=input, controllers=controllers, points=points,
                        blowup=blowup, transfer=mechanism == "transfer", x_eq=result.x_eq)
     run.risks = risks
