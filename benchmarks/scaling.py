@@ -45,8 +45,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mtcontrol import fit, random_targets  # noqa: E402
 from mtcontrol.multitask_objective import MultiTaskObjective  # noqa: E402
-from mtcontrol.optimize import Arrow, choose_solver  # noqa: E402
-from mtcontrol.starts import default_budget, random_starts  # noqa: E402
+from mtcontrol.optimize import Arrow, choose_solver, halving_schedule  # noqa: E402
+from mtcontrol.starts import default_budget, halving_cuts, random_starts, run_settings  # noqa: E402
 from mtcontrol.targets import as_targets  # noqa: E402
 from naive import naive_fit  # noqa: E402
 
@@ -70,11 +70,23 @@ def cell(M, N, set_seed=1, seed=0):
     result = fit(targets, N, seed=seed)
     seconds = time.perf_counter() - t0
     restarts, maxiter = default_budget(M, N)
-    return {"M": M, "N": N, "P": objective.n_params, "fit_seconds": seconds,
+    P = objective.n_params
+    survivors, hessian_every = run_settings(P)
+    return {"M": M, "N": N, "P": P, "fit_seconds": seconds,
             "cost": float(result.cost), "eval_ms": 1e3 * min(evals),
-            "solver": choose_solver(objective.n_params, Arrow(*objective.arrow)),
+            "solver": choose_solver(P, Arrow(*objective.arrow), hessian_every),
             "restarts": restarts, "maxiter": maxiter,
+            "run_iterations": run_iterations(restarts, maxiter, N, survivors),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def run_iterations(restarts, maxiter, N, survivors):
+    """Iterations summed over the starts under the default successive halving."""
+    total, running, last = 0, restarts, 0
+    for it, keep in halving_schedule(restarts, maxiter, halving_cuts(restarts, N), survivors):
+        total += running * (it - last)
+        running, last = keep, it
+    return total + running * (maxiter - last)
 
 
 def run_cell(M, N, limit):
@@ -96,8 +108,8 @@ def slope(x, y):
 
 def grid(Ms, Ns, limit, log=print):
     rows, skipped = [], []
-    log(f"{'M':>3} {'N':>3} {'P':>5} {'solver':>6} {'fit s':>8} {'cost':>10} {'eval ms':>8} "
-        f"{'RSS MB':>7}")
+    log(f"{'M':>3} {'N':>3} {'P':>5} {'solver':>8} {'fit s':>8} {'ms/run-it':>9} {'cost':>10} "
+        f"{'eval ms':>8} {'RSS MB':>7}")
     for N in Ns:
         too_long = False
         for M in Ms:
@@ -112,8 +124,10 @@ def grid(Ms, Ns, limit, log=print):
                 log(f"{M:>3} {N:>3}  skipped (stopped after {limit} s)")
                 continue
             rows.append(r)
-            log(f"{M:>3} {N:>3} {r['P']:>5} {r['solver']:>6} {r['fit_seconds']:>8.1f} "
-                f"{r['cost']:>10.3e} {r['eval_ms']:>8.3f} {r['peak_rss_mb']:>7.0f}")
+            per_iteration = 1e3 * r["fit_seconds"] / r["run_iterations"]
+            log(f"{M:>3} {N:>3} {r['P']:>5} {r['solver']:>8} {r['fit_seconds']:>8.1f} "
+                f"{per_iteration:>9.2f} {r['cost']:>10.3e} {r['eval_ms']:>8.3f} "
+                f"{r['peak_rss_mb']:>7.0f}")
     exps = {"in_M": {}, "in_N": {}}
     log("\ngrowth exponents of fit time (slope of log time against log M at fixed N, "
         "over M = 5..50 where measured; against log N at fixed M)")

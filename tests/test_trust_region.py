@@ -9,21 +9,25 @@ import mtcontrol
 from mtcontrol._trust_region import (
     ArrowFactor,
     ArrowModel,
+    SpectralFactor,
     arrow_fd_hessian,
     more_sorensen_step,
     steihaug_step,
 )
 from mtcontrol.multitask_objective import MultiTaskObjective
 from mtcontrol.optimize import (
+    SOLVERS,
     Arrow,
     SinhCoordinates,
+    _SpectralModel,
     _trust_region_steps,
     batch_trust_region,
     choose_solver,
     fd_hessian,
+    solver_work,
     halving_schedule,
 )
-from mtcontrol.starts import default_budget, halving_cuts, random_starts
+from mtcontrol.starts import default_budget, halving_cuts, random_starts, run_settings
 
 
 def random_arrow(rng, s, b, nb, rank):
@@ -45,18 +49,32 @@ def random_arrow(rng, s, b, nb, rank):
     return A + (U * c) @ U.T, ArrowFactor(ss, bs, bb, U, c)
 
 
+def random_spectral(rng, P, rank):
+    """A random ``diag(lam) + V diag(c) V^T``, dense and as a :class:`SpectralFactor`;
+    SR1-like weights spread over many orders of magnitude."""
+    lam = 3.0 * rng.standard_normal(P)
+    V = rng.standard_normal((P, rank))
+    c = rng.choice([-1.0, 1.0], rank) * 10.0 ** rng.uniform(-3, 3, rank)
+    return np.diag(lam) + (V * c) @ V.T, SpectralFactor(lam, V, c)
+
+
+def random_factor(kind, rng, rank):
+    return random_arrow(rng, 5, 3, 4, rank) if kind == "arrow" else random_spectral(rng, 17, rank)
+
+
 def exact_step(H, g, delta):
     ev, Q = np.linalg.eigh(H[None])
     p, pred = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]), np.array([delta]))
     return p[0], pred[0]
 
 
+@pytest.mark.parametrize("kind", ["arrow", "spectral"])
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), rank=st.integers(0, 4),
        sigma=st.floats(-5.0, 30.0, allow_nan=False))
-def test_arrow_factor_matches_the_dense_matrix(seed, rank, sigma):
+def test_structured_factors_match_the_dense_matrix(kind, seed, rank, sigma):
     rng = np.random.default_rng(seed)
-    H, F = random_arrow(rng, 5, 3, 4, rank)
+    H, F = random_factor(kind, rng, rank)
     v = rng.standard_normal(H.shape[0])
     np.testing.assert_allclose(F.times(v), H @ v, atol=1e-12 * np.abs(H).max() * 10)
     np.testing.assert_allclose(F.diagonal(), H.diagonal(), atol=1e-12)
@@ -67,23 +85,24 @@ def test_arrow_factor_matches_the_dense_matrix(seed, rank, sigma):
         return  # nearly singular: no sound inertia to compare
     # Haynsworth's inertia and the block factorization agree with the eigenvalues.
     assert F.factor(sigma) == bool(shifted.min() > 0)
-    if hasattr(F, "w") and F.sigma == sigma:
+    if shifted.min() > 0:
         x = F.solve(v)
         np.testing.assert_allclose((H + sigma * np.eye(len(v))) @ x, v,
                                    atol=1e-8 * np.linalg.norm(v) * np.abs(shifted).max()
                                    / np.abs(shifted).min())
 
 
+@pytest.mark.parametrize("kind", ["arrow", "spectral"])
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), rank=st.integers(0, 3),
        radius=st.sampled_from([0.05, 0.5, 3.0]))
-def test_arrow_step_is_the_dense_trust_region_step(seed, rank, radius):
+def test_structured_step_is_the_dense_trust_region_step(kind, seed, rank, radius):
     rng = np.random.default_rng(seed)
-    H, F = random_arrow(rng, 6, 2, 5, rank)
+    H, F = random_factor(kind, rng, rank)
     g = rng.standard_normal(H.shape[0])
     out = more_sorensen_step(F, g, radius)
     p_exact, pred_exact = exact_step(H, g, radius)
-    if out is None:  # the hard case: the caller falls back to Steihaug's method
+    if out is None:  # the hard case: the caller falls back to another solver
         return
     p, pred, sigma = out
     assert np.linalg.norm(p) <= 1.01 * radius
@@ -181,7 +200,44 @@ def test_arrow_model_sr1_terms_are_the_dense_sr1_update():
     assert model.full.all()
 
 
-@pytest.mark.parametrize("solver", ["arrow", "cg"])
+def test_spectral_model_is_the_dense_sr1_model():
+    objective, view, x = small_problem()
+    f, g = view.evaluate(x)
+    P = x.shape[1]
+    model = _SpectralModel(len(x), P, Arrow(*objective.arrow), rank=3)
+    rows = np.arange(len(x))
+    model.refresh(view, rows, x, g, initial=True)
+    H, _ = fd_hessian(view, x, g)
+    np.testing.assert_allclose(model.times(rows, np.eye(P)[[0, 5]]),
+                               H[rows, :, [0, 5]], atol=1e-6 * np.abs(H).max())
+    H = np.stack([model.times(np.full(P, k), np.eye(P)) for k in rows])  # the model itself
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        step = 0.01 * rng.standard_normal(x.shape)
+        y = view.evaluate(x + step)[1] - g
+        model.update(rows, step, y)
+        r = y - np.einsum("kpq,kq->kp", H, step)
+        H = H + r[:, :, None] * r[:, None, :] / np.einsum("kp,kp->k", r, step)[:, None, None]
+        np.testing.assert_allclose(model.times(rows, step), y, atol=1e-9 * np.abs(y).max())
+        v = rng.standard_normal(x.shape)
+        np.testing.assert_allclose(model.times(rows, v), np.einsum("kpq,kq->kp", H, v),
+                                   rtol=1e-8, atol=1e-8 * np.abs(H).max())
+    assert model.full.all()
+    # Its steps are trust-region steps of the dense model, in plain and scaled variables.
+    delta = np.full(len(x), 0.3)
+    for sc in (None, 1.0 + np.abs(x)):
+        gs = g if sc is None else g * sc
+        p, pred = model.steps(rows, gs, sc, delta, np.zeros(len(x)))
+        for k in rows:
+            Hk = H[k] if sc is None else H[k] * sc[k][:, None] * sc[k][None, :]
+            _, pred_exact = exact_step(Hk, gs[k], delta[k])
+            assert np.linalg.norm(p[k]) <= 1.01 * delta[k]
+            np.testing.assert_allclose(pred[k], -(gs[k] @ p[k] + 0.5 * p[k] @ Hk @ p[k]),
+                                       rtol=1e-7)
+            assert pred[k] >= 0.97 * pred_exact
+
+
+@pytest.mark.parametrize("solver", ["spectral", "arrow", "cg"])
 def test_structured_trust_region_descends_keeps_feasibility_and_is_deterministic(solver):
     objective, view, x = small_problem(M=5, N=3, K=3)
     costs = []
@@ -202,29 +258,36 @@ def test_structured_trust_region_descends_keeps_feasibility_and_is_deterministic
     for k in range(len(x)):
         for i in range(objective.M):
             assert np.linalg.eigvals(-np.eye(3) + D[k, i][:, None] * W[k]).real.max() < 0
-    if solver == "arrow":
-        dense = batch_trust_region(view, x, maxiter=80, scaled=False, arrow=objective.arrow,
-                                   solver="dense")
-        # The same model and subproblem (up to rounding): comparable final costs.  (The
-        # truncated CG steps are much weaker per iteration: up to 30x higher costs here.)
-        assert run.cost.min() <= 10 * dense.cost.min()
+    if solver != "cg":
+        # The same model and subproblem (up to rounding; More-Sorensen steps are exact
+        # only to 1 % of the radius, and the runs part after 20-80 iterations): comparable
+        # final costs.  (The truncated CG steps are much weaker per iteration: up to 30x
+        # higher costs here.)
+        ends = [batch_trust_region(view, x, maxiter=200, scaled=False, arrow=objective.arrow,
+                                   solver=name).cost.min() for name in (solver, "dense")]
+        assert ends[0] <= 10 * ends[1]
 
 
 def test_batch_trust_region_rejects_structured_solvers_without_a_structure():
     _, view, x = small_problem()
     with pytest.raises(ValueError, match="arrow structure"):
         batch_trust_region(view, x, maxiter=2, solver="arrow")
+    batch_trust_region(view, x, maxiter=2, solver="spectral")  # needs none
 
 
 def test_the_solver_rule():
-    assert choose_solver(500, None) == "dense"
     assert choose_solver(60, Arrow(24, 4)) == "dense"          # small: the tuned path
-    assert choose_solver(160, Arrow(80, 8)) == "dense"         # (M, N) = (10, 8)
-    assert choose_solver(368, Arrow(288, 16)) == "dense"       # (5, 16)
-    assert choose_solver(480, Arrow(80, 8)) == "arrow"         # (50, 8)
-    assert choose_solver(240, Arrow(80, 8)) == "arrow"         # (20, 8)
-    assert choose_solver(608, Arrow(288, 16)) == "dense"       # (20, 16)
-    assert choose_solver(1248, Arrow(1088, 32)) == "cg"        # (5, 32)
+    assert choose_solver(160, Arrow(80, 8), 100) == "dense"    # (M, N) = (10, 8)
+    assert choose_solver(368, Arrow(288, 16), 100) == "spectral"   # (5, 16)
+    assert choose_solver(480, Arrow(80, 8), 100) == "spectral"     # (50, 8)
+    assert choose_solver(240, Arrow(80, 8), 100) == "spectral"     # (20, 8)
+    assert choose_solver(1248, Arrow(1088, 32), 100) == "spectral"  # (5, 32)
+    assert choose_solver(2008, Arrow(8, 2), 100) == "arrow"        # (1000, 2)
+    assert choose_solver(17280, Arrow(16640, 128), 100) == "cg"    # (5, 128)
+    assert choose_solver(500, None) == "spectral"
+    # The rule picks the least estimated work.
+    work = solver_work(368, Arrow(288, 16), 100)
+    assert work["spectral"] < min(work["dense"], work["arrow"], work["cg"])
 
 
 def test_evaluation_in_chunks_equals_one_batch(monkeypatch):
@@ -243,21 +306,27 @@ def test_budgets_are_defined_at_every_size(M, N):
     restarts, maxiter = default_budget(M, N)
     assert isinstance(restarts, int) and isinstance(maxiter, int)
     assert restarts >= 1 and maxiter >= 1
-    schedule = halving_schedule(restarts, maxiter, halving_cuts(restarts, N))
+    P = N * N + 2 * N + M * N
+    survivors, hessian_every = run_settings(P)
+    assert survivors >= 1 and hessian_every >= 1
+    schedule = halving_schedule(restarts, maxiter, halving_cuts(restarts, N), survivors)
     its = [i for i, _ in schedule]
     keeps = [k for _, k in schedule]
     assert its == sorted(its) and all(1 <= i < maxiter for i in its)
-    assert keeps == sorted(keeps, reverse=True) and all(k >= 2 for k in keeps)
+    assert keeps == sorted(keeps, reverse=True) and all(k >= survivors for k in keeps)
+    assert choose_solver(P, Arrow(N * N + 2 * N, N), hessian_every) in SOLVERS
     # The budget does not grow with the problem: larger fits get fewer or equal starts.
     bigger = default_budget(M + 1, N + 1)
     assert bigger[0] <= restarts or N + 1 <= 2
 
 
-def test_a_fit_outside_the_tuned_sizes_takes_the_arrow_path_and_finishes():
-    targets = mtcontrol.random_targets(60, seed=4)
-    objective = MultiTaskObjective(targets, 4)
-    assert choose_solver(objective.n_params, Arrow(*objective.arrow)) == "arrow"
-    result = mtcontrol.fit(targets, 4, seed=0, restarts=2, maxiter=15)
+@pytest.mark.parametrize("M, N, solver", [(200, 2, "arrow"), (60, 4, "spectral")])
+def test_a_fit_outside_the_tuned_sizes_takes_a_structured_path_and_finishes(M, N, solver):
+    targets = mtcontrol.random_targets(M, seed=4)
+    objective = MultiTaskObjective(targets, N)
+    P = objective.n_params
+    assert choose_solver(P, Arrow(*objective.arrow), run_settings(P)[1]) == solver
+    result = mtcontrol.fit(targets, N, seed=0, restarts=2, maxiter=15)
     assert np.isfinite(result.cost)
-    again = mtcontrol.fit(targets, 4, seed=0, restarts=2, maxiter=15)
+    again = mtcontrol.fit(targets, N, seed=0, restarts=2, maxiter=15)
     assert again.cost == result.cost

@@ -34,14 +34,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dpotrf as potrf
 from scipy.linalg.lapack import dpotrs as potrs
+from scipy.linalg.lapack import dsytrf as sytrf
+from scipy.linalg.lapack import dsytrs as sytrs
 from scipy.linalg.lapack import dtrtrs as trtrs
 
 __all__ = ["Arrow", "ArrowModel", "SOLVERS", "ARROW_MIN_PARAMS", "ARROW_OVERHEAD",
-           "CG_MIN_SHARED", "CG_MAXITER", "choose_solver", "arrow_fd_hessian",
-           "arrow_to_dense", "ArrowFactor", "DenseFactor", "more_sorensen_step", "steihaug_step"]
+           "SPECTRAL_OVERHEAD", "FACTORIZATIONS_PER_STEP", "CG_MIN_SHARED", "CG_MAXITER",
+           "solver_work", "choose_solver", "arrow_fd_hessian",
+           "arrow_to_dense", "ArrowFactor", "DenseFactor", "SpectralFactor", "more_sorensen_step",
+           "steihaug_step"]
 
 #: Subproblem solvers of :func:`mtcontrol.optimize.batch_trust_region`.
-SOLVERS = ("dense", "arrow", "cg")
+SOLVERS = ("dense", "spectral", "arrow", "cg")
 
 #: Below this many parameters the dense path is used even with an arrow structure, with
 #: plain finite differences: its factorizations cost microseconds there, and it is the
@@ -49,12 +53,19 @@ SOLVERS = ("dense", "arrow", "cg")
 #: (M, N) = (5, 8)), so their results stay bit for bit.
 ARROW_MIN_PARAMS = 128
 
-#: Work of one structured factorization beyond its flops, in flop equivalents (the
-#: per-call overhead of its dozen NumPy calls, about half a millisecond).
-ARROW_OVERHEAD = 1e6
+#: Work of one factorization beyond its flops, in flop equivalents: the per-call
+#: overhead of its NumPy calls (about a dozen on the arrow, half as many on the
+#: spectral path).  Read off single fits of (M, N) = (10, 8), (20, 8), (50, 4),
+#: (50, 8), (5, 16) and (10, 16) by each solver (``benchmarks/RESULTS.md``, "Scaling").
+ARROW_OVERHEAD = 3e6
+SPECTRAL_OVERHEAD = 1.5e6
 
-#: From this many shared parameters on, Steihaug's method replaces the factorizations
-#: (whose cost the ``shared x shared`` block then dominates on either path).
+#: Factorizations per More-Sorensen subproblem, on average (3.5-3.7 measured): the unit
+#: in which a Steihaug step's products are compared with them.
+FACTORIZATIONS_PER_STEP = 3.5
+
+#: The shared-parameter threshold of earlier versions' rule (Steihaug from this many
+#: shared parameters on), kept for one release.
 CG_MIN_SHARED = 1000
 
 #: Conjugate-gradient iterations per subproblem at most (Steihaug's method).
@@ -75,27 +86,50 @@ class Arrow:
         return rest // self.block
 
 
-def choose_solver(P: int, arrow) -> str:
-    """The subproblem solver for ``P`` parameters and an :class:`Arrow` (or ``None``).
+def solver_work(P: int, arrow, rank: int = 50) -> dict:
+    """Estimated work of each subproblem solver per factorization, in flops.
 
-    With ``s`` shared parameters and ``M`` blocks of ``b``: ``"dense"`` without a
-    structure or below :data:`ARROW_MIN_PARAMS` parameters; ``"cg"`` (Steihaug,
-    matrix-free) from :data:`CG_MIN_SHARED` shared parameters on; ``"arrow"`` where a
-    structured factorization, ``M b s^2 + 3 s^3`` flops (the Schur complement's product,
-    and its eigendecomposition where it is not positive definite) plus
-    :data:`ARROW_OVERHEAD`, costs no more than a dense one, ``P^3 / 3``; else
-    ``"dense"``.  The weights were read off single fits on a 2-core machine: (10, 8)
-    dense 4.3 s, arrow 6.9 s (model: arrow 2.2 times the work); (5, 16) dense 16 s,
-    arrow 83 s, cg 51 s (model 4.8); (50, 8) dense 123 s, arrow 44 s (model 1/7)
-    (``benchmarks/RESULTS.md``, "Scaling").
+    For ``P`` parameters, an :class:`Arrow` of ``s`` shared parameters and ``M`` blocks
+    of ``b``, and models refreshed after at most ``rank`` SR1 terms (``k = rank / 2`` on
+    average):
+
+    * ``"dense"``: a Cholesky factorization, ``P^3 / 3``;
+    * ``"spectral"``: ``P k^2`` (the Woodbury capacitance in the model's eigenbasis),
+      :data:`SPECTRAL_OVERHEAD`, and its share of one eigendecomposition (about
+      ``7 P^3``, measured against Cholesky's ``P^3 / 3``) per refresh:
+      ``7 P^3 / (rank * FACTORIZATIONS_PER_STEP) ~ 2 P^3 / rank``;
+    * ``"arrow"``: the Schur complement's product ``M b s^2``, its eigendecomposition
+      where it is not positive definite, ``3 s^3``, and :data:`ARROW_OVERHEAD`;
+    * ``"cg"``: at most :data:`CG_MAXITER` products with the arrow model (``2 (s^2 + 2 M
+      b s + M b^2 + P k)`` flops each) per subproblem, per
+      :data:`FACTORIZATIONS_PER_STEP`.
     """
-    if arrow is None or P < ARROW_MIN_PARAMS:
+    k = rank / 2
+    work = {"dense": P ** 3 / 3,
+            "spectral": P * k * k + SPECTRAL_OVERHEAD + 2 * P ** 3 / rank}
+    if arrow is not None:
+        s, b, M = arrow.shared, arrow.block, arrow.blocks(P)
+        work["arrow"] = M * b * s * s + 3 * s ** 3 + ARROW_OVERHEAD
+        product = 2 * (s * s + 2 * M * b * s + M * b * b + P * k)
+        work["cg"] = CG_MAXITER * product / FACTORIZATIONS_PER_STEP
+    return work
+
+
+def choose_solver(P: int, arrow, rank: int = 50) -> str:
+    """The subproblem solver for ``P`` parameters, an :class:`Arrow` (or ``None``) and
+    models of at most ``rank`` SR1 terms: ``"dense"`` below :data:`ARROW_MIN_PARAMS`
+    parameters, else the one of least :func:`solver_work`.
+
+    By that rule (``rank`` 100, as :func:`mtcontrol.fit` runs): dense up to about 180
+    parameters ((M, N) = (10, 8): 160), spectral from there for the moderate sizes
+    ((20, 8), (50, 8), (5, 16), (50, 16), (5, 32)), the arrow where many blocks meet a
+    small shared block ((1000, 2), (200, 4)), and Steihaug's method only where even the
+    spectral model's eigendecompositions would dominate (N of about 100 and more).
+    """
+    if P < ARROW_MIN_PARAMS:
         return "dense"
-    s, b = arrow.shared, arrow.block
-    if s >= CG_MIN_SHARED:
-        return "cg"
-    work = arrow.blocks(P) * b * s * s + 3 * s ** 3 + ARROW_OVERHEAD
-    return "arrow" if work <= P ** 3 / 3 else "dense"
+    work = solver_work(P, arrow, rank)
+    return min(work, key=work.get)
 
 
 def _split(arrow, v):
@@ -173,22 +207,89 @@ def arrow_to_dense(ss, bs, bb):
     return H
 
 
-class ArrowFactor:
+def _capacitance(U, c, AU):
+    """Bunch-Kaufman factorization (LAPACK ``sytrf``) of the Woodbury capacitance
+    ``diag(1/c) + U^T A^-1 U`` (``AU = A^-1 U``) and its number of positive eigenvalues
+    (Sylvester's law of inertia: those of its block-diagonal factor), or ``None`` where
+    it is numerically singular.  (A factorization instead of an eigendecomposition: at
+    50-100 terms it is 5-20 times cheaper.)"""
+    cap = U.T @ AU
+    cap[np.diag_indices_from(cap)] += 1.0 / c
+    ldu, ipiv, info = sytrf(cap, lower=1)
+    if info != 0:
+        return None
+    d, e = ldu.diagonal(), ldu.diagonal(-1)
+    pair = np.flatnonzero(ipiv < 0)[::2]       # the 2 x 2 blocks start here (lower form)
+    single = np.ones(d.size, dtype=bool)
+    single[pair] = single[pair + 1] = False
+    det = d[pair] * d[pair + 1] - e[pair] ** 2
+    scale = 1.0 + np.abs(d).max()
+    # A 2 x 2 block's smaller |eigenvalue| is about |det| / (its norm).
+    block_norm = np.abs(d[pair]) + np.abs(d[pair + 1]) + 2.0 * np.abs(e[pair])
+    if (np.any(np.abs(d[single]) <= 1e-14 * scale)
+            or np.any(np.abs(det) <= 1e-14 * scale * block_norm)):
+        return None
+    trace = d[pair] + d[pair + 1]
+    pos = int(np.sum(d[single] > 0) + np.sum(det < 0) + 2 * np.sum((det > 0) & (trace > 0)))
+    return (ldu, ipiv), pos
+
+
+def _unit_weights(U, c):
+    """``U diag(c) U^T`` as ``U' diag(sign(c)) U'^T``, ``U' = U |c|^(1/2)``: with unit
+    weights the capacitance ``diag(1/c) + U^T A^-1 U`` has no entries of very different
+    sizes to cancel (SR1 weights range over 1e-3..1e8, and the capacitance of the
+    plain form came out numerically singular in a third of the factorizations)."""
+    return U * np.sqrt(np.abs(c)), np.sign(c)
+
+
+class _LowRankFactor:
+    """Factorizations of ``H + sigma I`` for ``H = A + U diag(c) U^T``, given those of
+    ``A + sigma I`` (a subclass's ``_factor_base`` and ``_solve_base``): the
+    Sherman-Morrison-Woodbury formula with the ``k x k`` capacitance
+    ``diag(1/c) + U^T (A + sigma I)^-1 U`` (:func:`_capacitance`), and Haynsworth's
+    inertia formula ``neg(H + sigma I) = neg(A + sigma I) + pos(capacitance) - pos(c)``
+    for the definiteness test."""
+
+    def factor(self, sigma):
+        """Factorize ``H + sigma I``; returns whether it is positive definite."""
+        neg = self._factor_base(sigma)
+        if neg is None:
+            return False   # singular: treated as not positive definite (bisected away)
+        if self.c.size:
+            AU = self._solve_base(self.U)
+            cap = _capacitance(self.U, self.c, AU)
+            if cap is None:
+                return False
+            self.AU, self.cap = AU, cap[0]
+            neg += cap[1] - int(np.sum(self.c > 0))
+        return neg == 0
+
+    def solve(self, r):
+        """``(H + sigma I)^-1 r`` at the factorized shift."""
+        x = self._solve_base(r)
+        if self.c.size:
+            x = x - self.AU @ sytrs(*self.cap, self.U.T @ x, lower=1)[0]
+        return x
+
+    def inverse_quadratic(self, p):
+        """``p^T (H + sigma I)^-1 p`` at the factorized shift."""
+        return p @ self.solve(p)
+
+
+class ArrowFactor(_LowRankFactor):
     """``H = A + U diag(c) U^T``, ``A`` an arrow, and factorizations of ``H + sigma I``.
 
     ``A`` (``ss``, ``bs``, ``bb``: ``A_ss``, ``A_is``, ``A_ii``) is diagonalized block by
     block once, ``A_ii = Q_i diag(lam_i) Q_i^T``, so that for any shift the blocks
     invert for free and the Schur complement ``S = A_ss + sigma I - sum_i F_i^T diag(1 /
-    (lam_i + sigma)) F_i`` (``F_i = Q_i^T A_is``) costs one product.  ``H + sigma I`` is
-    then handled by the Sherman-Morrison-Woodbury formula with the ``k x k`` capacitance
-    ``diag(1/c) + U^T (A + sigma I)^-1 U`` and its inertia by Haynsworth's formula:
-    ``neg(H + sigma I) = neg(A + sigma I) + pos(capacitance) - pos(c)``, with
-    ``neg(A + sigma I)`` the negative ``lam_i + sigma`` plus the negative eigenvalues of
-    ``S``.
+    (lam_i + sigma)) F_i`` (``F_i = Q_i^T A_is``) costs one product; ``neg(A + sigma I)``
+    is the number of negative ``lam_i + sigma`` plus that of ``S``.  The SR1 terms are
+    handled by :class:`_LowRankFactor`.
     """
 
     def __init__(self, ss, bs, bb, U, c):
-        self.ss, self.bs, self.bb, self.U, self.c = ss, bs, bb, U, c
+        self.ss, self.bs, self.bb = ss, bs, bb
+        self.U, self.c = _unit_weights(U, c)
         self.lam, self.Q = np.linalg.eigh(bb)                       # (M, b), (M, b, b)
         self.F = np.swapaxes(self.Q, 1, 2) @ bs                     # (M, b, s)
         self.s, (self.nb, self.b) = ss.shape[0], bb.shape[:2]
@@ -214,11 +315,10 @@ class ArrowFactor:
                               (self.bs @ vs + (self.bb @ vb[:, :, None])[..., 0]).ravel()])
         return out + self.U @ (self.c * (self.U.T @ v)) if self.c.size else out
 
-    def factor(self, sigma):
-        """Factorize ``H + sigma I``; returns whether it is positive definite."""
+    def _factor_base(self, sigma):
         w = self.lam + sigma
         if np.any(np.abs(w) <= 1e-14 * (1.0 + np.abs(self.lam))):
-            return False   # a singular block: treat as not positive definite (bisected away)
+            return None
         self.sigma, self.w = sigma, w
         F = self.F.reshape(-1, self.s)
         S = self.ss - (F / w.reshape(-1, 1)).T @ F
@@ -230,21 +330,13 @@ class ArrowFactor:
         else:
             ev, V = np.linalg.eigh(S)
             if np.any(np.abs(ev) <= 1e-14 * (1.0 + np.abs(ev).max())):
-                return False
+                return None
             neg += int(np.sum(ev < 0))
             self.S_solve = lambda r, ev=ev, V=V: V @ ((V.T @ r) / (ev[:, None] if r.ndim > 1
                                                                   else ev))
-        if self.c.size:
-            AU = self.solve_arrow(self.U)
-            cap = np.diag(1.0 / self.c) + self.U.T @ AU
-            cap_ev, cap_V = np.linalg.eigh(0.5 * (cap + cap.T))
-            if np.any(np.abs(cap_ev) <= 1e-14 * (1.0 + np.abs(cap_ev).max())):
-                return False
-            neg += int(np.sum(cap_ev > 0)) - int(np.sum(self.c > 0))
-            self.AU, self.cap = AU, (cap_ev, cap_V)
-        return neg == 0
+        return neg
 
-    def solve_arrow(self, r):
+    def _solve_base(self, r):
         """``(A + sigma I)^-1 r`` for ``r`` (P,) or (P, n), at the factorized shift."""
         vec = r.ndim == 1
         r = r[:, None] if vec else r
@@ -256,17 +348,39 @@ class ArrowFactor:
         out = np.concatenate([xs, xb.reshape(-1, n)])
         return out[:, 0] if vec else out
 
-    def solve(self, r):
-        """``(H + sigma I)^-1 r`` at the factorized shift (Woodbury)."""
-        x = self.solve_arrow(r)
-        if self.c.size:
-            ev, V = self.cap
-            x = x - self.AU @ (V @ ((V.T @ (self.U.T @ x)) / ev))
-        return x
 
-    def inverse_quadratic(self, p):
-        """``p^T (H + sigma I)^-1 p`` at the factorized shift."""
-        return p @ self.solve(p)
+class SpectralFactor(_LowRankFactor):
+    """``H = diag(lam) + V diag(c) V^T`` -- a model in the eigenbasis of its last
+    finite-difference Hessian, plus the SR1 terms since then -- and factorizations of
+    ``H + sigma I``: the diagonal part inverts for free at any shift, so a factorization
+    costs ``P k^2 + k^3 / 3`` flops for ``k`` terms instead of a dense ``P^3 / 3``."""
+
+    def __init__(self, lam, V, c):
+        self.lam = lam
+        self.U, self.c = _unit_weights(V, c)
+
+    def diagonal(self):
+        """The diagonal of ``H``."""
+        return self.lam + (self.U * self.U) @ self.c
+
+    def norm_bound(self):
+        """``max |lam| + sum_j |c_j| |v_j|^2``, an upper bound on every ``|eigenvalue|``."""
+        return np.abs(self.lam).max() + np.abs(self.c) @ np.einsum("pj,pj->j", self.U, self.U)
+
+    def times(self, v):
+        """``H v``."""
+        out = self.lam * v
+        return out + self.U @ (self.c * (self.U.T @ v)) if self.c.size else out
+
+    def _factor_base(self, sigma):
+        w = self.lam + sigma
+        if np.any(np.abs(w) <= 1e-14 * (1.0 + np.abs(self.lam))):
+            return None
+        self.w = w
+        return int(np.sum(w < 0))
+
+    def _solve_base(self, r):
+        return r / (self.w if r.ndim == 1 else self.w[:, None])
 
 
 class DenseFactor:

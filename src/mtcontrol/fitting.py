@@ -11,7 +11,8 @@ and returns a :class:`~mtcontrol.results.FitResult`.  Three methods (:data:`METH
     method (:func:`~mtcontrol.optimize.batch_trust_region`) with periodic
     finite-difference Hessians, in the coordinates ``arcsinh(theta)``
     (:class:`~mtcontrol.optimize.SinhCoordinates`), pruned by successive halving to the
-    2 best, which run on to ``maxiter``.  The optimizer is told the Hessian's arrow
+    2 best (1 from 128 parameters on: :func:`~mtcontrol.starts.run_settings`), which
+    run on to ``maxiter``.  The optimizer is told the Hessian's arrow
     structure (``MultiTaskObjective.arrow``: ``W``, ``B``, ``C`` shared, one block per
     task) and picks its subproblem solver by size
     (:func:`~mtcontrol.optimize.choose_solver`).  The problem is strongly non-convex and its
@@ -55,7 +56,8 @@ from .optimize import (
     halving_schedule,
 )
 from .results import FitResult
-from .starts import default_budget, halving_cuts, initial_point, random_starts, structured_starts
+from .starts import (default_budget, halving_cuts, initial_point, random_starts, run_settings,
+                     structured_starts)
 from .targets import as_targets
 
 __all__ = ["fit", "METHODS", "DEFAULT_METHOD", "PaperCoordinates"]
@@ -214,11 +216,12 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback, \
             threadpool_limits(limits=1, user_api="blas"):
         if method == "multistart":
-            schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), N))
+            survivors, hessian_every = run_settings(objective.n_params)
+            schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), N), survivors)
             view = SinhCoordinates(objective)
             run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
-                                     prune=schedule, scaled=False, arrow=objective.arrow,
-                                     callback=callback)
+                                     hessian_every=hessian_every, prune=schedule,
+                                     scaled=False, arrow=objective.arrow, callback=callback)
             info["schedule"] = schedule
             x_best_all = view.to_theta(run.x)
         elif method == "bfgs":

@@ -31,16 +31,18 @@ from mtcontrol._trust_region import (
     Arrow,
     ArrowModel,
     DenseFactor,
+    SpectralFactor,
     arrow_fd_hessian,
     arrow_to_dense,
     choose_solver,
     more_sorensen_step,
+    solver_work,
 )
 
 __all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
            "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
            "CHOLESKY_MIN_PARAMS", "SinhCoordinates", "Arrow", "SOLVERS",
-           "choose_solver", "ARROW_MIN_PARAMS"]
+           "choose_solver", "solver_work", "ARROW_MIN_PARAMS"]
 
 
 @dataclass
@@ -315,7 +317,9 @@ class _DenseModel:
         self.H = np.zeros((K, P, P))
         self.arrow = arrow
 
-    def refresh(self, objective, rows, x, g, *, initial=False):
+    def _fd(self, objective, x, g, initial):
+        """Finite-difference Hessians at ``x`` and where they are valid (the identity
+        where they are not, at the start)."""
         if self.arrow is None:
             H, ok = fd_hessian(objective, x, g)
         else:
@@ -324,6 +328,10 @@ class _DenseModel:
         if initial:
             H[~ok] = np.eye(x.shape[1])
             ok[:] = True
+        return H, ok
+
+    def refresh(self, objective, rows, x, g, *, initial=False):
+        H, ok = self._fd(objective, x, g, initial)
         self.H[rows[ok]] = H[ok]
 
     @property
@@ -344,6 +352,82 @@ class _DenseModel:
     def steps(self, rows, gs, sc, delta, shift):
         Hs = self.H[rows] if sc is None else self.H[rows] * sc[:, :, None] * sc[:, None, :]
         return _subproblem_steps(Hs, gs, delta, shift, rows)
+
+
+class _SpectralModel(_DenseModel):
+    """Dense models kept as ``Q (diag(lam) + V diag(c) V^T) Q^T``: the eigendecomposition
+    of the last finite-difference Hessian and the SR1 terms since then, in its eigenbasis
+    (at most ``rank``; a run whose terms are used up is refreshed, :attr:`full`).  The
+    same model as :class:`_DenseModel`; its subproblems are solved in the eigenbasis
+    (:class:`~mtcontrol._trust_region.SpectralFactor`), where a factorization costs
+    ``P k^2`` instead of ``P^3 / 3``, for one eigendecomposition per refresh."""
+
+    def __init__(self, K, P, arrow, rank):
+        self.arrow = arrow
+        self.Q = np.zeros((K, P, P))
+        self.lam = np.zeros((K, P))
+        self.V = np.zeros((K, P, rank))
+        self.c = np.zeros((K, rank))
+        self.k = np.zeros(K, dtype=int)
+
+    def refresh(self, objective, rows, x, g, *, initial=False):
+        H, ok = self._fd(objective, x, g, initial)
+        rows = rows[ok]
+        self.lam[rows], self.Q[rows] = np.linalg.eigh(H[ok])
+        self.k[rows] = 0
+        self.c[rows] = 0.0
+
+    @property
+    def full(self):
+        return self.k >= self.V.shape[2]
+
+    def _in_basis(self, rows, v):
+        """``Q^T v`` for the runs ``rows``."""
+        return np.einsum("kpq,kp->kq", self.Q[rows], v)
+
+    def times(self, rows, v):
+        vq = self._in_basis(rows, v)
+        V = self.V[rows]
+        out = self.lam[rows] * vq + np.einsum("kpj,kj->kp", V,
+                                              self.c[rows] * np.einsum("kqj,kq->kj", V, vq))
+        return np.einsum("kpq,kq->kp", self.Q[rows], out)
+
+    def update(self, rows, step, y):
+        r = y - self.times(rows, step)
+        den = np.einsum("kp,kp->k", r, step)
+        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
+        upd &= ~self.full[rows]
+        k = rows[upd]
+        self.V[k, :, self.k[k]] = self._in_basis(k, r[upd])
+        self.c[k, self.k[k]] = 1.0 / den[upd]
+        self.k[k] += 1
+
+    def _dense(self, k):
+        """Run ``k``'s model in its eigenbasis, as a dense matrix."""
+        V = self.V[k][:, :self.k[k]]
+        return np.diag(self.lam[k]) + (V * self.c[k][:self.k[k]]) @ V.T
+
+    def steps(self, rows, gs, sc, delta, shift):
+        if sc is not None:  # (scaled steps: not diagonal in the eigenbasis)
+            Hs = np.stack([self.Q[k] @ self._dense(k) @ self.Q[k].T for k in rows])
+            return _subproblem_steps(Hs * sc[:, :, None] * sc[:, None, :], gs, delta,
+                                     shift, rows)
+        R, P = gs.shape
+        gq = self._in_basis(rows, gs)
+        pq, predicted = np.empty((R, P)), np.empty(R)
+        hard = []
+        for j, k in enumerate(rows):
+            F = SpectralFactor(self.lam[k], self.V[k][:, :self.k[k]], self.c[k][:self.k[k]])
+            out = more_sorensen_step(F, gq[j], delta[j], shift[k])
+            if out is None:
+                hard.append(j)
+            else:
+                pq[j], predicted[j], shift[k] = out
+        if hard:  # the hard case: an eigendecomposition of the model, as on the dense path
+            ev, Qh = np.linalg.eigh(np.stack([self._dense(rows[j]) for j in hard]))
+            ghat = np.einsum("rpq,rp->rq", Qh, gq[hard])
+            pq[hard], predicted[hard] = _trust_region_steps(ev, Qh, ghat, delta[hard])
+        return np.einsum("kpq,kq->kp", self.Q[rows], pq), predicted
 
 
 def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
@@ -418,13 +502,16 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     if arrow is not None and not isinstance(arrow, Arrow):
         arrow = Arrow(*arrow)
     if solver == "auto":
-        solver = choose_solver(P, arrow)
-    if solver not in SOLVERS or (solver != "dense" and arrow is None):
+        solver = choose_solver(P, arrow, hessian_every or 50)
+    if solver not in SOLVERS or (solver in ("arrow", "cg") and arrow is None):
         raise ValueError(f"solver {solver!r}: expected 'auto' or one of {SOLVERS} "
-                         "(the last two need an arrow structure)")
+                         "('arrow' and 'cg' need an arrow structure)")
     f, g = _evaluate_starts(objective, x)
-    if solver != "dense":
-        model = ArrowModel(arrow, K, P, solver, rank=hessian_every or 50)
+    rank = hessian_every or 50
+    if solver in ("arrow", "cg"):
+        model = ArrowModel(arrow, K, P, solver, rank=rank)
+    elif solver == "spectral":
+        model = _SpectralModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None, rank)
     else:  # (below ARROW_MIN_PARAMS the plain differences: the path the budgets were tuned on)
         model = _DenseModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None)
     model.refresh(objective, np.arange(K), x, g, initial=True)
@@ -526,15 +613,16 @@ HALVING_CUTS = (0.2, 0.35, 0.5, 0.7)
 EARLY_HALVING_CUTS = (0.1, 0.25, 0.4, 0.6)
 
 
-def halving_schedule(restarts: int, maxiter: int, cuts=HALVING_CUTS) -> list[tuple[int, int]]:
+def halving_schedule(restarts: int, maxiter: int, cuts=HALVING_CUTS,
+                     survivors: int = 2) -> list[tuple[int, int]]:
     """Successive halving: after each fraction ``cuts`` of ``maxiter`` (20, 35, 50 and
-    70 % by default) the running starts are cut to the best half, never below 2
-    (``(iteration, keep)`` pairs for :func:`batch_trust_region`)."""
+    70 % by default) the running starts are cut to the best half, never below
+    ``survivors`` (``(iteration, keep)`` pairs for :func:`batch_trust_region`)."""
     schedule, keep = [], restarts
     for frac in cuts:
-        if keep <= 2:
+        if keep <= survivors:
             break
-        keep = max(2, keep // 2)
+        keep = max(survivors, keep // 2)
         schedule.append((max(1, int(frac * maxiter)), keep))
     return schedule
 

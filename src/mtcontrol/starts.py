@@ -15,12 +15,12 @@ from .activation import logit
 from .bounds import upper_bound
 from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
-from .optimize import EARLY_HALVING_CUTS, HALVING_CUTS
+from .optimize import ARROW_MIN_PARAMS, EARLY_HALVING_CUTS, HALVING_CUTS
 from .results import FitResult
 from .targets import Target
 
 __all__ = ["random_starts", "structured_starts", "initial_point", "BUDGETS", "default_budget",
-           "budget_table", "halving_cuts"]
+           "budget_table", "halving_cuts", "SURVIVORS", "HESSIAN_EVERY", "run_settings"]
 
 
 def random_starts(objective: MultiTaskObjective, count: int, rng: np.random.Generator,
@@ -178,3 +178,24 @@ def halving_cuts(starts: int, N: int) -> tuple:
     -> 0.92, worst 4.2 -> 1.3); for ``N <= 2`` early cuts made the median worse.
     """
     return EARLY_HALVING_CUTS if starts > 16 and N > 2 else HALVING_CUTS
+
+
+#: How many starts the successive halving keeps to run on to ``maxiter``, and how many
+#: iterations lie between two finite-difference Hessians: ``(survivors, hessian_every)``
+#: below :data:`~mtcontrol.optimize.ARROW_MIN_PARAMS` parameters (every size of the
+#: paper's figures and of the tuned budgets, whose results stay bit for bit) and from
+#: there on.  Past those sizes a Hessian costs ``s + b`` gradients a run and an
+#: iteration up to ``O(P^3)``, and the surviving runs need their iterations: on 10
+#: seeded (M, N) = (10, 8) sets, Hessians every 100 iterations ended at half the cost
+#: of every 50 (geometric mean) in 0.9 of the time, and one survivor from 35 % of the
+#: iterations on at about the same cost in 0.7 of it (``benchmarks/RESULTS.md``,
+#: "Scaling").
+SURVIVORS = (2, 1)
+HESSIAN_EVERY = (50, 100)
+
+
+def run_settings(P: int) -> tuple[int, int]:
+    """``(survivors, hessian_every)`` of the ``"multistart"`` method for ``P`` parameters
+    (:data:`SURVIVORS`, :data:`HESSIAN_EVERY`)."""
+    large = P >= ARROW_MIN_PARAMS
+    return SURVIVORS[large], HESSIAN_EVERY[large]
