@@ -24,8 +24,8 @@ from mtcontrol.optimize import (
     batch_trust_region,
     choose_solver,
     fd_hessian,
-    solver_work,
     halving_schedule,
+    solver_work,
 )
 from mtcontrol.starts import default_budget, halving_cuts, random_starts, run_settings
 

@@ -56,8 +56,14 @@ from .optimize import (
     halving_schedule,
 )
 from .results import FitResult
-from .starts import (default_budget, halving_cuts, initial_point, random_starts, run_settings,
-                     structured_starts)
+from .starts import (
+    default_budget,
+    halving_cuts,
+    initial_point,
+    random_starts,
+    run_settings,
+    structured_starts,
+)
 from .targets import as_targets
 
 __all__ = ["fit", "METHODS", "DEFAULT_METHOD", "PaperCoordinates"]
