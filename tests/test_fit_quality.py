@@ -8,6 +8,11 @@ from hypothesis import strategies as st
 
 import mtcontrol.multitask_objective as objective_module
 from mtcontrol import fit
+from mtcontrol._subproblems import (
+    cholesky_step,
+    dense_steps,
+    eigen_steps,
+)
 from mtcontrol.activation import sigmoid
 from mtcontrol.bounds import upper_bound
 from mtcontrol.multitask_objective import MultiTaskObjective, _consistent
@@ -16,9 +21,6 @@ from mtcontrol.optimize import (
     EARLY_HALVING_CUTS,
     HALVING_CUTS,
     SinhCoordinates,
-    _subproblem_steps,
-    _trust_region_step_cholesky,
-    _trust_region_steps,
     batch_trust_region,
     fd_hessian,
     halving_schedule,
@@ -130,7 +132,7 @@ def test_fd_hessian_recovers_a_quadratic():
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), P=st.integers(1, 8), radius=st.floats(1e-3, 1e3))
-def test_trust_region_steps_satisfy_the_optimality_conditions(seed, P, radius):
+def testeigen_steps_satisfy_the_optimality_conditions(seed, P, radius):
     # p solves min g.p + p.H p/2, |p| <= radius iff (H + s I) p = -g, H + s I >= 0,
     # s >= 0 and s (radius - |p|) = 0 (More and Sorensen).
     rng = np.random.default_rng(seed)
@@ -139,7 +141,7 @@ def test_trust_region_steps_satisfy_the_optimality_conditions(seed, P, radius):
     g = rng.standard_normal((2, P))
     delta = np.full(2, radius)
     ev, Q = np.linalg.eigh(H)
-    p, pred = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g), delta)
+    p, pred = eigen_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g), delta)
     norm = np.linalg.norm(p, axis=1)
     assert np.all(norm <= radius * (1 + 2e-3))
     model = np.einsum("rp,rp->r", g, p) + 0.5 * np.einsum("rp,rpq,rq->r", p, H, p)
@@ -164,7 +166,7 @@ def test_cholesky_trust_region_step_is_nearly_optimal(seed, P, radius, convex):
     R = rng.standard_normal((P, P))
     H = R @ R.T if convex else R + R.T
     g = rng.standard_normal(P)
-    out = _trust_region_step_cholesky(H, g, radius, 0.0)
+    out = cholesky_step(H, g, radius, 0.0)
     if out is None:  # the hard case: the caller falls back to the eigendecomposition
         return
     p, pred, s = out
@@ -175,7 +177,7 @@ def test_cholesky_trust_region_step_is_nearly_optimal(seed, P, radius, convex):
     assert s == 0 or abs(norm - radius) <= 1e-2 * radius
     np.testing.assert_allclose(pred, -(g @ p + 0.5 * p @ H @ p), rtol=1e-9, atol=1e-12)
     ev, Q = np.linalg.eigh(H[None])
-    exact = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]),
+    exact = eigen_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]),
                                 np.array([radius]))[1][0]
     assert pred >= (1 - 1e-2) ** 2 * exact - 1e-9 * (1 + abs(exact))
 
@@ -189,9 +191,9 @@ def test_subproblem_hard_case_falls_back_to_the_eigendecomposition():
     Q = np.linalg.qr(np.random.default_rng(0).standard_normal((P, P)))[0]
     H = (Q * ev) @ Q.T
     g = Q[:, 1:] @ np.ones(P - 1)
-    assert _trust_region_step_cholesky(H, g, 10.0) is None
+    assert cholesky_step(H, g, 10.0) is None
     shift = np.zeros(1)
-    p, pred = _subproblem_steps(H[None], g[None], np.array([10.0]), shift, np.array([0]))
+    p, pred = dense_steps(H[None], g[None], np.array([10.0]), shift, np.array([0]))
     np.testing.assert_allclose(np.linalg.norm(p), 10.0, rtol=1e-3)
     np.testing.assert_allclose((H + np.eye(P)) @ p[0], -g, atol=1e-8)  # shift = -lambda_min
     np.testing.assert_allclose(pred[0], -(g @ p[0] + 0.5 * p[0] @ H @ p[0]), rtol=1e-12)

@@ -157,9 +157,12 @@ def test_the_module_import_graph_has_no_cycle():
 
 
 def test_optimize_imports_nothing_from_the_package():
-    # The optimizers are problem-agnostic: optimize and its helper _trust_region (split
-    # off for length) import nothing from the package but each other, one way.
-    allowed = {"mtcontrol.optimize": {"mtcontrol._trust_region"}, "mtcontrol._trust_region": set()}
+    # The optimizers are problem-agnostic: optimize and its helpers _trust_region and
+    # _subproblems (split off for length) import nothing from the package but each
+    # other, one way.
+    allowed = {"mtcontrol.optimize": {"mtcontrol._trust_region", "mtcontrol._subproblems"},
+               "mtcontrol._trust_region": {"mtcontrol._subproblems"},
+               "mtcontrol._subproblems": set()}
     for name, ok in allowed.items():
         found = [(node.lineno, mods) for node, mods, _, _ in IMPORTS[name] if set(mods) - ok]
         assert not found, (name, found)

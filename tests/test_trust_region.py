@@ -6,10 +6,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import mtcontrol
+from mtcontrol._subproblems import eigen_steps
 from mtcontrol._trust_region import (
     ArrowFactor,
     ArrowModel,
     SpectralFactor,
+    SpectralModel,
     arrow_fd_hessian,
     more_sorensen_step,
     steihaug_step,
@@ -19,8 +21,6 @@ from mtcontrol.optimize import (
     SOLVERS,
     Arrow,
     SinhCoordinates,
-    _SpectralModel,
-    _trust_region_steps,
     batch_trust_region,
     choose_solver,
     fd_hessian,
@@ -64,7 +64,7 @@ def random_factor(kind, rng, rank):
 
 def exact_step(H, g, delta):
     ev, Q = np.linalg.eigh(H[None])
-    p, pred = _trust_region_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]), np.array([delta]))
+    p, pred = eigen_steps(ev, Q, np.einsum("rpq,rp->rq", Q, g[None]), np.array([delta]))
     return p[0], pred[0]
 
 
@@ -204,7 +204,7 @@ def test_spectral_model_is_the_dense_sr1_model():
     objective, view, x = small_problem()
     f, g = view.evaluate(x)
     P = x.shape[1]
-    model = _SpectralModel(len(x), P, Arrow(*objective.arrow), rank=3)
+    model = SpectralModel(len(x), P, Arrow(*objective.arrow), rank=3)
     rows = np.arange(len(x))
     model.refresh(view, rows, x, g, initial=True)
     H, _ = fd_hessian(view, x, g)

@@ -9,12 +9,12 @@ every accepted iterate stays feasible.  Nothing here knows what is being optimiz
 
 * :func:`batch_bfgs`: BFGS with Armijo backtracking;
 * :func:`batch_trust_region`: trust-region SR1 with periodic finite-difference
-  Hessians (:func:`fd_hessian`), its subproblems solved by More-Sorensen iterations on
-  Cholesky factorizations or on an eigendecomposition, and successive halving
-  (:func:`halving_schedule`);
-  for a problem whose Hessian is an arrow (a sum of terms ``f_i(shared, block_i)``),
-  finite differences on the structure and structured subproblem solvers
-  (:mod:`mtcontrol._trust_region`), chosen by size (:func:`choose_solver`);
+  Hessians (:func:`fd_hessian`) and successive halving (:func:`halving_schedule`), its
+  models in :mod:`mtcontrol._trust_region` (dense, in the eigenbasis of their last
+  Hessian, or for a problem whose Hessian is an arrow -- a sum of terms
+  ``f_i(shared, block_i)`` -- on that structure) and their subproblems solved by
+  More-Sorensen iterations or truncated conjugate gradients
+  (:mod:`mtcontrol._subproblems`), chosen by size (:func:`choose_solver`);
 * :func:`batch_gradient_descent`: plain gradient descent with backtracking;
 * :class:`SinhCoordinates`: any such problem in the coordinates ``arcsinh(theta)``.
 """
@@ -25,17 +25,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mtcontrol._subproblems import CHOLESKY_MIN_PARAMS
 from mtcontrol._trust_region import (
     ARROW_MIN_PARAMS,
     SOLVERS,
     Arrow,
     ArrowModel,
-    DenseFactor,
-    SpectralFactor,
-    arrow_fd_hessian,
-    arrow_to_dense,
+    DenseModel,
+    SpectralModel,
     choose_solver,
-    more_sorensen_step,
+    fd_hessian,
     solver_work,
 )
 
@@ -179,257 +178,6 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
     return BatchResult(x, f, nit, converged, history)
 
 
-def fd_hessian(objective, x, g, *, rel=1e-6):
-    """Hessians at the points ``x`` (R, P) by forward differences of analytic gradients.
-
-    All ``R * P`` perturbed points go to ``objective.evaluate`` in one batch.  The step
-    in coordinate ``j`` is ``rel * (1 + |x_j|)``; a coordinate whose forward point is
-    infeasible (the point sits at the edge of the Hurwitz set) is differenced backwards.
-    The result is symmetrized.
-
-    Returns
-    -------
-    H : (R, P, P) ndarray
-    ok : (R,) bool ndarray
-        False where some column could be differenced neither way (its ``H`` is not valid).
-    """
-    x = np.asarray(x, dtype=float)
-    R, P = x.shape
-    h = rel * (1.0 + np.abs(x))
-    eye = np.eye(P)
-    cols = np.empty((R, P, P))
-    bad = np.ones((R, P), dtype=bool)
-    for sign in (1.0, -1.0):
-        r, j = np.nonzero(bad)
-        if r.size == 0:
-            break
-        hj = sign * h[r, j]
-        f_t, g_t = objective.evaluate(x[r] + hj[:, None] * eye[j])
-        fine = np.isfinite(f_t)
-        cols[r[fine], j[fine]] = (g_t[fine] - g[r[fine]]) / hj[fine, None]
-        bad[r[fine], j[fine]] = False
-    ok = ~bad.any(axis=1)
-    H = 0.5 * (cols + np.swapaxes(cols, 1, 2))
-    return H, ok
-
-
-def _trust_region_steps(ev, Q, gt, delta):
-    """Solve ``min g.p + p.H p / 2`` subject to ``|p| <= delta``, for each run.
-
-    Takes the eigendecomposition ``H = Q diag(ev) Q^T`` (``np.linalg.eigh``) and
-    ``gt = Q^T g``, so that several radii can be tried on one decomposition.  Exact
-    solution: the Newton
-    step if ``H`` is positive definite and the step fits, else ``p(s) = -(H + s I)^-1 g``
-    on the boundary, with ``s > max(0, -ev_min)`` found by the safeguarded Newton
-    iteration of More and Sorensen on ``1/delta - 1/|p(s)|``; in the "hard case" (``g``
-    nearly orthogonal to the lowest eigenvector) the lowest eigenvector is added to
-    reach the boundary.
-
-    Returns
-    -------
-    p : (R, P) ndarray
-    predicted : (R,) ndarray
-        The model decrease ``-(g.p + p.H p / 2) >= 0``.
-    """
-    scale = np.abs(ev).max(axis=1) + 1e-300
-    lo = np.maximum(0.0, -ev[:, 0]) + 1e-12 * scale
-    gq2 = gt * gt
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        newton = ev[:, 0] > 1e-12 * scale
-        newton &= np.sqrt(np.sum(gq2 / np.where(newton[:, None], ev, 1.0) ** 2, axis=1)) <= delta
-        sig = np.where(newton, 0.0, lo)
-        a, b = lo.copy(), np.sqrt(np.sum(gq2, axis=1)) / delta + scale
-        for _ in range(30):
-            inv = 1.0 / (ev + sig[:, None])
-            t = gq2 * inv * inv
-            norm2 = np.sum(t, axis=1)
-            norm = np.sqrt(norm2)
-            done = newton | (np.abs(norm - delta) <= 1e-3 * delta)
-            if done.all():
-                break
-            big = norm > delta
-            a = np.where(big, sig, a)
-            b = np.where(big, b, sig)
-            trial = sig + (norm - delta) * norm2 / (delta * np.sum(t * inv, axis=1))
-            trial = np.where(np.isfinite(trial) & (trial > a) & (trial < b), trial, 0.5 * (a + b))
-            sig = np.where(done, sig, trial)
-        pt = -gt / (ev + sig[:, None])
-    pt = np.where(np.isfinite(pt), pt, 0.0)
-    # Hard case: even at the smallest admissible shift the step is inside the region.
-    short = (~newton) & (ev[:, 0] < 0)
-    norm = np.linalg.norm(pt, axis=1)
-    hard = short & (norm < 0.999 * delta)
-    if hard.any():
-        pt[hard, 0] += np.sqrt(np.maximum(delta[hard] ** 2 - norm[hard] ** 2, 0.0))
-    p = np.einsum("rpq,rq->rp", Q, pt)
-    predicted = -(np.einsum("rq,rq->r", gt, pt) + 0.5 * np.einsum("rq,rq,rq->r", ev, pt, pt))
-    return p, predicted
-
-
-#: From this many parameters on, :func:`batch_trust_region` solves its subproblems by
-#: Cholesky factorizations, one run at a time; below, by one batched eigendecomposition
-#: (cheaper for small matrices, where the per-call overhead dominates).
-CHOLESKY_MIN_PARAMS = 30
-
-
-def _trust_region_step_cholesky(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
-    """One run's trust-region step on a dense ``H`` by Cholesky factorizations
-    (:func:`~mtcontrol._trust_region.more_sorensen_step`).
-
-    Returns ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle
-    (the hard case, where ``g`` is nearly orthogonal to the lowest eigenvector), for
-    which the caller falls back to the eigendecomposition.
-    """
-    return more_sorensen_step(DenseFactor(H), g, delta, sigma0, rtol, maxit)
-
-
-def _subproblem_steps(Hs, gs, delta, shift, idx):
-    """Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``), radii ``delta``.
-
-    By :func:`_trust_region_step_cholesky` from ``CHOLESKY_MIN_PARAMS`` parameters on
-    (warm-started from, and updating, the shifts ``shift[idx]``); by one batched
-    eigendecomposition (:func:`_trust_region_steps`) below that and for the runs where
-    the Cholesky iteration does not settle.
-    """
-    R, P = gs.shape
-    pt, predicted = np.empty((R, P)), np.empty(R)
-    hard = []
-    for r in range(R):
-        out = (_trust_region_step_cholesky(Hs[r], gs[r], delta[r], shift[idx[r]])
-               if P >= CHOLESKY_MIN_PARAMS else None)
-        if out is None:
-            hard.append(r)
-        else:
-            pt[r], predicted[r], shift[idx[r]] = out
-    if hard:
-        ev, Q = np.linalg.eigh(Hs[hard])
-        gq = np.einsum("rpq,rp->rq", Q, gs[hard])
-        pt[hard], predicted[hard] = _trust_region_steps(ev, Q, gq, delta[hard])
-    return pt, predicted
-
-
-class _DenseModel:
-    """Dense model Hessians (K, P, P) of :func:`batch_trust_region`'s runs; the interface
-    of :class:`mtcontrol._trust_region.ArrowModel`.  Given an arrow structure, their
-    finite differences take ``s + b`` gradients instead of ``P``."""
-
-    def __init__(self, K, P, arrow=None):
-        self.H = np.zeros((K, P, P))
-        self.arrow = arrow
-
-    def _fd(self, objective, x, g, initial):
-        """Finite-difference Hessians at ``x`` and where they are valid (the identity
-        where they are not, at the start)."""
-        if self.arrow is None:
-            H, ok = fd_hessian(objective, x, g)
-        else:
-            ss, bs, bb, ok = arrow_fd_hessian(objective, x, g, self.arrow)
-            H = arrow_to_dense(ss, bs, bb)
-        if initial:
-            H[~ok] = np.eye(x.shape[1])
-            ok[:] = True
-        return H, ok
-
-    def refresh(self, objective, rows, x, g, *, initial=False):
-        H, ok = self._fd(objective, x, g, initial)
-        self.H[rows[ok]] = H[ok]
-
-    @property
-    def full(self):
-        return np.zeros(len(self.H), dtype=bool)
-
-    def times(self, rows, v):
-        return np.einsum("kpq,kq->kp", self.H[rows], v)
-
-    def update(self, rows, step, y):
-        # SR1: H += r r^T / (r.s), r = y - H s, skipped where |r.s| is tiny.
-        r = y - self.times(rows, step)
-        den = np.einsum("kp,kp->k", r, step)
-        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
-        for k, rk, dk in zip(rows[upd], r[upd], den[upd]):  # in place: no (R, P, P) copies
-            self.H[k] += np.multiply.outer(rk, rk) / dk
-
-    def steps(self, rows, gs, sc, delta, shift):
-        Hs = self.H[rows] if sc is None else self.H[rows] * sc[:, :, None] * sc[:, None, :]
-        return _subproblem_steps(Hs, gs, delta, shift, rows)
-
-
-class _SpectralModel(_DenseModel):
-    """Dense models kept as ``Q (diag(lam) + V diag(c) V^T) Q^T``: the eigendecomposition
-    of the last finite-difference Hessian and the SR1 terms since then, in its eigenbasis
-    (at most ``rank``; a run whose terms are used up is refreshed, :attr:`full`).  The
-    same model as :class:`_DenseModel`; its subproblems are solved in the eigenbasis
-    (:class:`~mtcontrol._trust_region.SpectralFactor`), where a factorization costs
-    ``P k^2`` instead of ``P^3 / 3``, for one eigendecomposition per refresh."""
-
-    def __init__(self, K, P, arrow, rank):
-        self.arrow = arrow
-        self.Q = np.zeros((K, P, P))
-        self.lam = np.zeros((K, P))
-        self.V = np.zeros((K, P, rank))
-        self.c = np.zeros((K, rank))
-        self.k = np.zeros(K, dtype=int)
-
-    def refresh(self, objective, rows, x, g, *, initial=False):
-        H, ok = self._fd(objective, x, g, initial)
-        rows = rows[ok]
-        self.lam[rows], self.Q[rows] = np.linalg.eigh(H[ok])
-        self.k[rows] = 0
-        self.c[rows] = 0.0
-
-    @property
-    def full(self):
-        return self.k >= self.V.shape[2]
-
-    def _in_basis(self, rows, v):
-        """``Q^T v`` for the runs ``rows``."""
-        return np.einsum("kpq,kp->kq", self.Q[rows], v)
-
-    def times(self, rows, v):
-        vq = self._in_basis(rows, v)
-        V = self.V[rows]
-        out = self.lam[rows] * vq + np.einsum("kpj,kj->kp", V,
-                                              self.c[rows] * np.einsum("kqj,kq->kj", V, vq))
-        return np.einsum("kpq,kq->kp", self.Q[rows], out)
-
-    def update(self, rows, step, y):
-        r = y - self.times(rows, step)
-        den = np.einsum("kp,kp->k", r, step)
-        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
-        upd &= ~self.full[rows]
-        k = rows[upd]
-        self.V[k, :, self.k[k]] = self._in_basis(k, r[upd])
-        self.c[k, self.k[k]] = 1.0 / den[upd]
-        self.k[k] += 1
-
-    def _dense(self, k):
-        """Run ``k``'s model in its eigenbasis, as a dense matrix."""
-        V = self.V[k][:, :self.k[k]]
-        return np.diag(self.lam[k]) + (V * self.c[k][:self.k[k]]) @ V.T
-
-    def steps(self, rows, gs, sc, delta, shift):
-        if sc is not None:  # (scaled steps: not diagonal in the eigenbasis)
-            Hs = np.stack([self.Q[k] @ self._dense(k) @ self.Q[k].T for k in rows])
-            return _subproblem_steps(Hs * sc[:, :, None] * sc[:, None, :], gs, delta,
-                                     shift, rows)
-        R, P = gs.shape
-        gq = self._in_basis(rows, gs)
-        pq, predicted = np.empty((R, P)), np.empty(R)
-        hard = []
-        for j, k in enumerate(rows):
-            F = SpectralFactor(self.lam[k], self.V[k][:, :self.k[k]], self.c[k][:self.k[k]])
-            out = more_sorensen_step(F, gq[j], delta[j], shift[k])
-            if out is None:
-                hard.append(j)
-            else:
-                pq[j], predicted[j], shift[k] = out
-        if hard:  # the hard case: an eigendecomposition of the model, as on the dense path
-            ev, Qh = np.linalg.eigh(np.stack([self._dense(rows[j]) for j in hard]))
-            ghat = np.einsum("rpq,rp->rq", Qh, gq[hard])
-            pq[hard], predicted[hard] = _trust_region_steps(ev, Qh, ghat, delta[hard])
-        return np.einsum("kpq,kq->kp", self.Q[rows], pq), predicted
-
-
 def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
                        gtol=1e-10, ftol=1e-12, patience=100, prune=(), scaled=True,
                        arrow=None, solver="auto", callback=None):
@@ -443,7 +191,7 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     updating from accepted trials only, or reusing a decomposition for a second
     iteration, costs an order of magnitude in final cost at equal iterations.)  Each
     iteration solves the trust-region subproblem to within 1 % of the radius
-    (:func:`_subproblem_steps`: Cholesky-based More-Sorensen iterations, or an
+    (:func:`~mtcontrol._subproblems.dense_steps`: Cholesky-based More-Sorensen iterations, or an
     eigendecomposition for small problems and the hard case).  With ``scaled`` the
     region is measured in the relative variable ``p / (1 + |x|)``, which lets a run
     travel far out in geometrically growing strides; :func:`mtcontrol.fit` instead runs
@@ -464,7 +212,8 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     maxiter : int
     hessian_every : int
         Iterations between finite-difference Hessians (each costs ``P`` gradients per run,
-        evaluated as one batch).
+        evaluated as one batch); also the most SR1 terms a structured or spectral model
+        keeps (a run that has used them up is refreshed early).
     delta0 : float
         Initial trust radius (scaled).
     prune : sequence of (int, int)
@@ -479,16 +228,18 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         then take their finite differences in ``shared + block`` gradients instead of
         ``P`` (from ``ARROW_MIN_PARAMS`` parameters on), and the structured solvers keep
         only these blocks and solve the subproblems on them.
-    solver : {"auto", "dense", "arrow", "cg"}
+    solver : {"auto", "dense", "spectral", "arrow", "cg"}
         The subproblem solver.  ``"dense"``: dense models, Cholesky-based More-Sorensen
         iterations (eigendecomposition below ``CHOLESKY_MIN_PARAMS`` parameters);
+        ``"spectral"``: the same iteration in the eigenbasis of each model's last
+        finite-difference Hessian, with the SR1 terms by Woodbury (``P k^2`` a
+        factorization for ``k`` terms, one eigendecomposition per refresh);
         ``"arrow"``: the same iteration on block factorizations with a Schur complement
         on the shared block (cost linear in the number of blocks); ``"cg"``: Steihaug's
         truncated conjugate gradients, which use only products with the arrow model.
-        ``"auto"`` (:func:`choose_solver`): dense without ``arrow``, below 128
-        parameters or where a structured factorization would cost more than a dense
-        one; ``"arrow"`` where it would not (many blocks, a small shared block);
-        ``"cg"`` from 1000 shared parameters on.
+        ``"auto"`` (:func:`choose_solver`): dense below 128 parameters, else the one of
+        least estimated work (:func:`solver_work`; ``"arrow"`` and ``"cg"`` need
+        ``arrow``).
     callback : callable, optional
         ``callback(iteration, costs)`` after each iteration.
 
@@ -511,9 +262,9 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     if solver in ("arrow", "cg"):
         model = ArrowModel(arrow, K, P, solver, rank=rank)
     elif solver == "spectral":
-        model = _SpectralModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None, rank)
+        model = SpectralModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None, rank)
     else:  # (below ARROW_MIN_PARAMS the plain differences: the path the budgets were tuned on)
-        model = _DenseModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None)
+        model = DenseModel(K, P, arrow if P >= ARROW_MIN_PARAMS else None)
     model.refresh(objective, np.arange(K), x, g, initial=True)
     delta = np.full(K, float(delta0))
     active = np.ones(K, dtype=bool)

@@ -187,8 +187,8 @@ def halving_cuts(starts: int, N: int) -> tuple:
 #: there on.  Past those sizes a Hessian costs ``s + b`` gradients a run and an
 #: iteration up to ``O(P^3)``, and the surviving runs need their iterations: on 10
 #: seeded (M, N) = (10, 8) sets, Hessians every 100 iterations ended at half the cost
-#: of every 50 (geometric mean) in 0.9 of the time, and one survivor from 35 % of the
-#: iterations on at about the same cost in 0.7 of it (``benchmarks/RESULTS.md``,
+#: of every 50 (geometric mean) in 0.9 of the time, and with one survivor (from 35 %
+#: of the iterations on) at 0.59 of it in 0.72 of the time (``benchmarks/RESULTS.md``,
 #: "Scaling").
 SURVIVORS = (2, 1)
 HESSIAN_EVERY = (50, 100)
