@@ -16,12 +16,12 @@ optimizers at their peak, for ``K`` starts, ``M`` targets, ``P`` parameters of w
 * the trust region's finite-difference Hessians, the largest batch: ``P`` gradients
   per start below :data:`~mtcontrol.optimize.ARROW_MIN_PARAMS` parameters, ``s + b``
   from there on (the arrow structure), with four arrays of that many gradients;
-* its models: five ``P x P`` matrices per start (the model or its eigenvectors, its
-  finite-difference refresh, the eigendecomposition's or the subproblem's copies) and
-  the SR1 terms, ``rank P`` (``rank`` the Hessian interval of
-  :func:`~mtcontrol.starts.run_settings`), where the solver
-  (:func:`~mtcontrol.optimize.choose_solver`) is dense or spectral, else three times
-  the ``s^2 + M b s + M b^2 + rank P`` numbers of an arrow model with its SR1 terms (the
+* its models, by the solver (:func:`~mtcontrol.optimize.choose_solver`): dense, five
+  ``P x P`` matrices per start (the model, its finite-difference refresh and the
+  subproblem's copies); spectral, three (the eigenvectors, the refresh and the
+  eigendecomposition's output) and the SR1 terms, ``rank P`` (``rank`` the Hessian
+  interval of :func:`~mtcontrol.starts.run_settings`); arrow or CG, three times the
+  ``s^2 + M b s + M b^2 + rank P`` numbers of an arrow model with its SR1 terms (the
   model and the block factorizations of a subproblem);
 * the structured start (:func:`~mtcontrol.starts.structured_starts`, the default
   method only): the balanced truncation of the parallel system of all targets, of
@@ -107,8 +107,11 @@ def fit_memory_estimate(state_sizes, N: int, m: int, p: int, restarts: int,
         # The finite-difference Hessians of all starts form the largest batch.
         batch = restarts * (P if P < ARROW_MIN_PARAMS else s + b)
         rank = run_settings(P)[1]
-        if choose_solver(P, Arrow(s, b), rank) in ("dense", "spectral"):
-            models = 5.0 * P * P + rank * P
+        solver = choose_solver(P, Arrow(s, b), rank)
+        if solver == "dense":
+            models = 5.0 * P * P
+        elif solver == "spectral":
+            models = 3.0 * P * P + rank * P
         else:
             models = 3.0 * (s * s + M * b * s + M * b * b + rank * P)
         arrays = 4.0 * batch * P + restarts * models + 33.0 * sum(state_sizes) ** 2

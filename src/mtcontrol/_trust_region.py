@@ -47,7 +47,7 @@ from mtcontrol._subproblems import (
 
 __all__ = ["Arrow", "ArrowModel", "DenseModel", "SpectralModel", "SOLVERS",
            "ARROW_MIN_PARAMS", "ARROW_OVERHEAD", "SPECTRAL_OVERHEAD",
-           "FACTORIZATIONS_PER_STEP", "CG_MIN_SHARED", "solver_work", "choose_solver",
+           "FACTORIZATIONS_PER_STEP", "solver_work", "choose_solver",
            "fd_hessian", "arrow_fd_hessian", "arrow_to_dense",
            # the subproblem solvers, re-exported (their home is mtcontrol._subproblems)
            "ArrowFactor", "DenseFactor", "SpectralFactor", "more_sorensen_step",
@@ -72,10 +72,6 @@ SPECTRAL_OVERHEAD = 1.5e6
 #: Factorizations per More-Sorensen subproblem, on average (3.5-3.7 measured): the unit
 #: in which a Steihaug step's products are compared with them.
 FACTORIZATIONS_PER_STEP = 3.5
-
-#: The shared-parameter threshold of earlier versions' rule (Steihaug from this many
-#: shared parameters on), kept for one release.
-CG_MIN_SHARED = 1000
 
 @dataclass(frozen=True)
 class Arrow:

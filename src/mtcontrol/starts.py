@@ -113,10 +113,10 @@ def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
 #: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
 #: target sets so that a fit takes at most about 1/20 of the naive multistart's time
 #: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
-#: At (10, 8) this last row reached a median cost 1/60 of the best of 8 naive BFGS
-#: runs (7 unseen sets; 2 of them above it) in about 1/12 of their time; 4 x 250, 4 x 200
-#: and 2 x 200 took 1/20 to 1/50 of their time on the sets where BFGS is slow but ended
-#: 4-19 times above it there (``benchmarks/scaling.py``, ``benchmarks/RESULTS.md``).
+#: With the settings of :func:`run_settings` this last row reaches, on 15 unseen sets
+#: each, a median cost 0.31 (10, 8) and 0.045 (5, 16) times the best of 8 naive BFGS
+#: runs in 1/32 and 1/27 of their time; cheaper budgets were measured to lose the cost
+#: faster than they save time (``benchmarks/scaling.py``, ``benchmarks/RESULTS.md``).
 BUDGETS = (
     (2, None, 32, 600),
     (4, 6, 8, 600),
