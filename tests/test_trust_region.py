@@ -176,6 +176,26 @@ def test_arrow_fd_hessian_matches_the_dense_one_in_s_plus_b_gradients():
         assert np.all(H[:, sl, other] == 0.0)
 
 
+def check_sr1_updates(model, view, x, g, H):
+    """Three SR1 updates of ``model`` (rank 3) from random steps at ``x``: the secant
+    condition holds and the model equals the dense SR1 update of ``H``, which it fills
+    up; returns the updated dense ``H``."""
+    rows = np.arange(len(x))
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        step = 0.01 * rng.standard_normal(x.shape)
+        y = view.evaluate(x + step)[1] - g
+        model.update(rows, step, y)
+        r = y - np.einsum("kpq,kq->kp", H, step)
+        H = H + r[:, :, None] * r[:, None, :] / np.einsum("kp,kp->k", r, step)[:, None, None]
+        np.testing.assert_allclose(model.times(rows, step), y, atol=1e-9 * np.abs(y).max())
+        v = rng.standard_normal(x.shape)
+        np.testing.assert_allclose(model.times(rows, v), np.einsum("kpq,kq->kp", H, v),
+                                   rtol=1e-8, atol=1e-8 * np.abs(H).max())
+    assert model.full.all()
+    return H
+
+
 def test_arrow_model_sr1_terms_are_the_dense_sr1_update():
     objective, view, x = small_problem()
     f, g = view.evaluate(x)
@@ -185,19 +205,7 @@ def test_arrow_model_sr1_terms_are_the_dense_sr1_update():
     model.refresh(view, rows, x, g, initial=True)
     H = np.stack([model.factor(k).times(np.eye(P)[:, j]) for k in rows for j in range(P)])
     H = H.reshape(len(x), P, P).transpose(0, 2, 1)
-    rng = np.random.default_rng(1)
-    for _ in range(3):
-        step = 0.01 * rng.standard_normal(x.shape)
-        y = view.evaluate(x + step)[1] - g
-        model.update(rows, step, y)
-        r = y - np.einsum("kpq,kq->kp", H, step)
-        H = H + r[:, :, None] * r[:, None, :] / np.einsum("kp,kp->k", r, step)[:, None, None]
-        # Secant condition and agreement with the dense update.
-        np.testing.assert_allclose(model.times(rows, step), y, atol=1e-9 * np.abs(y).max())
-        v = rng.standard_normal(x.shape)
-        np.testing.assert_allclose(model.times(rows, v), np.einsum("kpq,kq->kp", H, v),
-                                   rtol=1e-8, atol=1e-8 * np.abs(H).max())
-    assert model.full.all()
+    check_sr1_updates(model, view, x, g, H)
 
 
 def test_spectral_model_is_the_dense_sr1_model():
@@ -211,18 +219,7 @@ def test_spectral_model_is_the_dense_sr1_model():
     np.testing.assert_allclose(model.times(rows, np.eye(P)[[0, 5]]),
                                H[rows, :, [0, 5]], atol=1e-6 * np.abs(H).max())
     H = np.stack([model.times(np.full(P, k), np.eye(P)) for k in rows])  # the model itself
-    rng = np.random.default_rng(1)
-    for _ in range(3):
-        step = 0.01 * rng.standard_normal(x.shape)
-        y = view.evaluate(x + step)[1] - g
-        model.update(rows, step, y)
-        r = y - np.einsum("kpq,kq->kp", H, step)
-        H = H + r[:, :, None] * r[:, None, :] / np.einsum("kp,kp->k", r, step)[:, None, None]
-        np.testing.assert_allclose(model.times(rows, step), y, atol=1e-9 * np.abs(y).max())
-        v = rng.standard_normal(x.shape)
-        np.testing.assert_allclose(model.times(rows, v), np.einsum("kpq,kq->kp", H, v),
-                                   rtol=1e-8, atol=1e-8 * np.abs(H).max())
-    assert model.full.all()
+    H = check_sr1_updates(model, view, x, g, H)
     # Its steps are trust-region steps of the dense model, in plain and scaled variables.
     delta = np.full(len(x), 0.3)
     for sc in (None, 1.0 + np.abs(x)):
