@@ -30,6 +30,7 @@ __all__ = ["eigen_steps", "cholesky_step", "dense_steps", "ArrowFactor", "DenseF
 #: Conjugate-gradient iterations per subproblem at most (Steihaug's method).
 CG_MAXITER = 200
 
+
 def eigen_steps(ev, Q, gt, delta):
     """Solve ``min g.p + p.H p / 2`` subject to ``|p| <= delta``, for each run.
 
@@ -91,7 +92,7 @@ CHOLESKY_MIN_PARAMS = 30
 
 def cholesky_step(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
     """One run's trust-region step on a dense ``H`` by Cholesky factorizations
-    (:func:`~mtcontrol._trust_region.more_sorensen_step`).
+    (:func:`more_sorensen_step`).
 
     Returns ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle
     (the hard case, where ``g`` is nearly orthogonal to the lowest eigenvector), for
@@ -152,6 +153,13 @@ def _capacitance(U, c, AU):
     return (ldu, ipiv), pos
 
 
+def _shifted(lam, sigma):
+    """``lam + sigma``, or ``None`` where some entry is numerically zero (a singular
+    shifted diagonal, treated by the callers as not positive definite)."""
+    w = lam + sigma
+    return None if np.any(np.abs(w) <= 1e-14 * (1.0 + np.abs(lam))) else w
+
+
 def _unit_weights(U, c):
     """``U diag(c) U^T`` as ``U' diag(sign(c)) U'^T``, ``U' = U |c|^(1/2)``: with unit
     weights the capacitance ``diag(1/c) + U^T A^-1 U`` has no entries of very different
@@ -167,6 +175,17 @@ class _LowRankFactor:
     ``diag(1/c) + U^T (A + sigma I)^-1 U`` (:func:`_capacitance`), and Haynsworth's
     inertia formula ``neg(H + sigma I) = neg(A + sigma I) + pos(capacitance) - pos(c)``
     for the definiteness test."""
+
+    def _terms_diagonal(self):
+        return (self.U * self.U) @ self.c
+
+    def _terms_norm(self):
+        # |u c u^T|_2 = |c| |u|^2 bounds each term's eigenvalues.
+        return np.abs(self.c) @ np.einsum("pj,pj->j", self.U, self.U)
+
+    def _plus_terms(self, out, v):
+        """``out + U diag(c) U^T v``."""
+        return out + self.U @ (self.c * (self.U.T @ v)) if self.c.size else out
 
     def factor(self, sigma):
         """Factorize ``H + sigma I``; returns whether it is positive definite."""
@@ -215,29 +234,27 @@ class ArrowFactor(_LowRankFactor):
     def diagonal(self):
         """The diagonal of ``H``."""
         d_b = np.einsum("iaa->ia", self.bb).ravel()
-        return np.concatenate([self.ss.diagonal(), d_b]) + (self.U * self.U) @ self.c
+        return np.concatenate([self.ss.diagonal(), d_b]) + self._terms_diagonal()
 
     def norm_bound(self):
         """An upper bound on every ``|eigenvalue|`` of ``H``: ``||A||_inf + sum_j |c_j|
         |u_j|^2``."""
         rows_s = np.abs(self.ss).sum(axis=1) + np.abs(self.bs).sum(axis=(0, 1))
         rows_b = np.abs(self.bs).sum(axis=2) + np.abs(self.bb).sum(axis=2)
-        # |u c u^T|_2 = |c| |u|^2 bounds each term's eigenvalues.
-        low_rank = np.abs(self.c) @ np.einsum("pj,pj->j", self.U, self.U)
-        return max(rows_s.max(initial=0.0), rows_b.max(initial=0.0)) + low_rank
+        return max(rows_s.max(initial=0.0), rows_b.max(initial=0.0)) + self._terms_norm()
 
     def times(self, v):
         """``H v`` for one vector."""
         vs, vb = v[:self.s], v[self.s:].reshape(self.nb, self.b)
         out = np.concatenate([self.ss @ vs + self.bs.reshape(-1, self.s).T @ vb.ravel(),
                               (self.bs @ vs + (self.bb @ vb[:, :, None])[..., 0]).ravel()])
-        return out + self.U @ (self.c * (self.U.T @ v)) if self.c.size else out
+        return self._plus_terms(out, v)
 
     def _factor_base(self, sigma):
-        w = self.lam + sigma
-        if np.any(np.abs(w) <= 1e-14 * (1.0 + np.abs(self.lam))):
+        w = _shifted(self.lam, sigma)
+        if w is None:
             return None
-        self.sigma, self.w = sigma, w
+        self.w = w
         F = self.F.reshape(-1, self.s)
         S = self.ss - (F / w.reshape(-1, 1)).T @ F
         S[np.diag_indices(self.s)] += sigma
@@ -279,23 +296,19 @@ class SpectralFactor(_LowRankFactor):
 
     def diagonal(self):
         """The diagonal of ``H``."""
-        return self.lam + (self.U * self.U) @ self.c
+        return self.lam + self._terms_diagonal()
 
     def norm_bound(self):
         """``max |lam| + sum_j |c_j| |v_j|^2``, an upper bound on every ``|eigenvalue|``."""
-        return np.abs(self.lam).max() + np.abs(self.c) @ np.einsum("pj,pj->j", self.U, self.U)
+        return np.abs(self.lam).max() + self._terms_norm()
 
     def times(self, v):
         """``H v``."""
-        out = self.lam * v
-        return out + self.U @ (self.c * (self.U.T @ v)) if self.c.size else out
+        return self._plus_terms(self.lam * v, v)
 
     def _factor_base(self, sigma):
-        w = self.lam + sigma
-        if np.any(np.abs(w) <= 1e-14 * (1.0 + np.abs(self.lam))):
-            return None
-        self.w = w
-        return int(np.sum(w < 0))
+        self.w = _shifted(self.lam, sigma)
+        return None if self.w is None else int(np.sum(self.w < 0))
 
     def _solve_base(self, r):
         return r / (self.w if r.ndim == 1 else self.w[:, None])

@@ -150,7 +150,7 @@ def arrow_fd_hessian(objective, x, g, arrow, *, rel=1e-6):
     ``H_ii``, since no other block enters block ``i``'s gradient (the change of the
     shared part mixes all blocks and is not used).  Steps, the backward fallback at the
     edge of the feasible set and the symmetrization of ``H_ss`` and ``H_ii`` are those of
-    :func:`mtcontrol.optimize.fd_hessian`.
+    :func:`fd_hessian`.
 
     Returns
     -------
@@ -209,7 +209,52 @@ def arrow_to_dense(ss, bs, bb):
     return H
 
 
-class ArrowModel:
+def _sr1_terms(model, rows, step, y):
+    """SR1: ``H += r r^T / (r.s)``, ``r = y - H s``, for the runs ``rows``; returns the
+    mask of the runs to update (``|r.s|`` not tiny), ``r`` and ``r.s``."""
+    r = y - model.times(rows, step)
+    den = np.einsum("kp,kp->k", r, step)
+    upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
+    return upd, r, den
+
+
+class _LowRankTerms:
+    """The SR1 terms of each run since its last refresh, kept as at most ``rank``
+    columns ``U`` (K, P, rank) with weights ``c``; :meth:`_column` maps ``r`` to the
+    stored column.  A run whose columns are used up must be refreshed (:attr:`full`)."""
+
+    def _init_terms(self, K, P, rank):
+        self.U = np.zeros((K, P, rank))
+        self.c = np.zeros((K, rank))
+        self.k = np.zeros(K, dtype=int)
+
+    @property
+    def full(self):
+        """Runs whose rank-one columns are all used."""
+        return self.k >= self.U.shape[2]
+
+    def _terms(self, k):
+        """Run ``k``'s columns and weights in use."""
+        return self.U[k][:, :self.k[k]], self.c[k][:self.k[k]]
+
+    def _reset_terms(self, rows):
+        self.k[rows] = 0
+        self.c[rows] = 0.0
+
+    def _column(self, rows, r):
+        return r
+
+    def update(self, rows, step, y):
+        """SR1 (:func:`_sr1_terms`), skipped where the run's columns are used up."""
+        upd, r, den = _sr1_terms(self, rows, step, y)
+        upd &= ~self.full[rows]
+        k = rows[upd]
+        self.U[k, :, self.k[k]] = self._column(k, r[upd])
+        self.c[k, self.k[k]] = 1.0 / den[upd]
+        self.k[k] += 1
+
+
+class ArrowModel(_LowRankTerms):
     """Model Hessians ``A + U diag(c) U^T`` of ``K`` runs: an arrow ``A`` and SR1 terms.
 
     ``A`` (``A_ss`` (K, s, s), ``A_is`` (K, M, b, s), ``A_ii`` (K, M, b, b)) is the
@@ -230,14 +275,7 @@ class ArrowModel:
         self.ss = np.zeros((K, s, s))
         self.bs = np.zeros((K, nb, b, s))
         self.bb = np.zeros((K, nb, b, b))
-        self.U = np.zeros((K, P, rank))
-        self.c = np.zeros((K, rank))
-        self.k = np.zeros(K, dtype=int)
-
-    @property
-    def full(self):
-        """Runs whose rank-one columns are all used."""
-        return self.k >= self.U.shape[2]
+        self._init_terms(K, P, rank)
 
     def refresh(self, objective, rows, x, g, *, initial=False):
         """Finite-difference arrows at ``x``, ``g`` for the runs ``rows`` (and no SR1 terms);
@@ -248,13 +286,12 @@ class ArrowModel:
             ok[:] = True
         rows = rows[ok]
         self.ss[rows], self.bs[rows], self.bb[rows] = ss[ok], bs[ok], bb[ok]
-        self.k[rows] = 0
-        self.c[rows] = 0.0
+        self._reset_terms(rows)
 
     def factor(self, k, sc=None):
         """Run ``k``'s model as an :class:`ArrowFactor`, in the variable ``p / sc``."""
         ss, bs, bb = self.ss[k], self.bs[k], self.bb[k]
-        U, c = self.U[k][:, :self.k[k]], self.c[k][:self.k[k]]
+        U, c = self._terms(k)
         if sc is not None:
             scs, scb = sc[:self.arrow.shared], sc[self.arrow.shared:].reshape(bb.shape[:2])
             ss = ss * scs[:, None] * scs[None, :]
@@ -272,18 +309,6 @@ class ArrowModel:
         out = np.concatenate([out_s, out_b.reshape(len(out_b), -1)], axis=1)
         U = self.U[rows]
         return out + np.einsum("kpj,kj->kp", U, self.c[rows] * np.einsum("kqj,kq->kj", U, v))
-
-    def update(self, rows, step, y):
-        """SR1: ``H += r r^T / (r.s)``, ``r = y - H s``, skipped where ``|r.s|`` is tiny
-        (as in the dense model) or where the run's columns are used up."""
-        r = y - self.times(rows, step)
-        den = np.einsum("kp,kp->k", r, step)
-        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
-        upd &= ~self.full[rows]
-        k = rows[upd]
-        self.U[k, :, self.k[k]] = r[upd]
-        self.c[k, self.k[k]] = 1.0 / den[upd]
-        self.k[k] += 1
 
     def steps(self, rows, gs, sc, delta, shift):
         """Subproblem steps in the variable ``p / sc`` for the runs ``rows``."""
@@ -336,7 +361,7 @@ def fd_hessian(objective, x, g, *, rel=1e-6):
 
 class DenseModel:
     """Dense model Hessians (K, P, P) of :func:`batch_trust_region`'s runs; the interface
-    of :class:`mtcontrol._trust_region.ArrowModel`.  Given an arrow structure, their
+    of :class:`ArrowModel`.  Given an arrow structure, their
     finite differences take ``s + b`` gradients instead of ``P``."""
 
     def __init__(self, K, P, arrow=None):
@@ -368,10 +393,7 @@ class DenseModel:
         return np.einsum("kpq,kq->kp", self.H[rows], v)
 
     def update(self, rows, step, y):
-        # SR1: H += r r^T / (r.s), r = y - H s, skipped where |r.s| is tiny.
-        r = y - self.times(rows, step)
-        den = np.einsum("kp,kp->k", r, step)
-        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
+        upd, r, den = _sr1_terms(self, rows, step, y)
         for k, rk, dk in zip(rows[upd], r[upd], den[upd]):  # in place: no (R, P, P) copies
             self.H[k] += np.multiply.outer(rk, rk) / dk
 
@@ -380,70 +402,52 @@ class DenseModel:
         return dense_steps(Hs, gs, delta, shift, rows)
 
 
-class SpectralModel(DenseModel):
-    """Dense models kept as ``Q (diag(lam) + V diag(c) V^T) Q^T``: the eigendecomposition
+class SpectralModel(_LowRankTerms, DenseModel):
+    """Dense models kept as ``Q (diag(lam) + U diag(c) U^T) Q^T``: the eigendecomposition
     of the last finite-difference Hessian and the SR1 terms since then, in its eigenbasis
-    (at most ``rank``; a run whose terms are used up is refreshed, :attr:`full`).  The
-    same model as :class:`_DenseModel`; its subproblems are solved in the eigenbasis
-    (:class:`~mtcontrol._trust_region.SpectralFactor`), where a factorization costs
+    (``U`` holds ``Q^T r``; at most ``rank`` terms, :class:`_LowRankTerms`).  The same
+    model as :class:`DenseModel`; its subproblems are solved in the eigenbasis
+    (:class:`~mtcontrol._subproblems.SpectralFactor`), where a factorization costs
     ``P k^2`` instead of ``P^3 / 3``, for one eigendecomposition per refresh."""
 
     def __init__(self, K, P, arrow, rank):
         self.arrow = arrow
         self.Q = np.zeros((K, P, P))
         self.lam = np.zeros((K, P))
-        self.V = np.zeros((K, P, rank))
-        self.c = np.zeros((K, rank))
-        self.k = np.zeros(K, dtype=int)
+        self._init_terms(K, P, rank)
 
     def refresh(self, objective, rows, x, g, *, initial=False):
         H, ok = self._fd(objective, x, g, initial)
         rows = rows[ok]
         self.lam[rows], self.Q[rows] = np.linalg.eigh(H[ok])
-        self.k[rows] = 0
-        self.c[rows] = 0.0
+        self._reset_terms(rows)
 
-    @property
-    def full(self):
-        return self.k >= self.V.shape[2]
-
-    def _in_basis(self, rows, v):
-        """``Q^T v`` for the runs ``rows``."""
-        return np.einsum("kpq,kp->kq", self.Q[rows], v)
+    def _column(self, rows, r):
+        """``Q^T r`` for the runs ``rows``: the terms are kept in the eigenbasis."""
+        return np.einsum("kpq,kp->kq", self.Q[rows], r)
 
     def times(self, rows, v):
-        vq = self._in_basis(rows, v)
-        V = self.V[rows]
-        out = self.lam[rows] * vq + np.einsum("kpj,kj->kp", V,
-                                              self.c[rows] * np.einsum("kqj,kq->kj", V, vq))
+        vq = self._column(rows, v)
+        U = self.U[rows]
+        out = self.lam[rows] * vq + np.einsum("kpj,kj->kp", U,
+                                              self.c[rows] * np.einsum("kqj,kq->kj", U, vq))
         return np.einsum("kpq,kq->kp", self.Q[rows], out)
-
-    def update(self, rows, step, y):
-        r = y - self.times(rows, step)
-        den = np.einsum("kp,kp->k", r, step)
-        upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
-        upd &= ~self.full[rows]
-        k = rows[upd]
-        self.V[k, :, self.k[k]] = self._in_basis(k, r[upd])
-        self.c[k, self.k[k]] = 1.0 / den[upd]
-        self.k[k] += 1
 
     def _dense(self, k):
         """Run ``k``'s model in its eigenbasis, as a dense matrix."""
-        V = self.V[k][:, :self.k[k]]
-        return np.diag(self.lam[k]) + (V * self.c[k][:self.k[k]]) @ V.T
+        U, c = self._terms(k)
+        return np.diag(self.lam[k]) + (U * c) @ U.T
 
     def steps(self, rows, gs, sc, delta, shift):
         if sc is not None:  # (scaled steps: not diagonal in the eigenbasis)
             Hs = np.stack([self.Q[k] @ self._dense(k) @ self.Q[k].T for k in rows])
-            return dense_steps(Hs * sc[:, :, None] * sc[:, None, :], gs, delta,
-                                     shift, rows)
+            return dense_steps(Hs * sc[:, :, None] * sc[:, None, :], gs, delta, shift, rows)
         R, P = gs.shape
-        gq = self._in_basis(rows, gs)
+        gq = self._column(rows, gs)
         pq, predicted = np.empty((R, P)), np.empty(R)
         hard = []
         for j, k in enumerate(rows):
-            F = SpectralFactor(self.lam[k], self.V[k][:, :self.k[k]], self.c[k][:self.k[k]])
+            F = SpectralFactor(self.lam[k], *self._terms(k))
             out = more_sorensen_step(F, gq[j], delta[j], shift[k])
             if out is None:
                 hard.append(j)
