@@ -197,11 +197,12 @@ def check_fit_result(result) -> None:
     c = result.controller
     ev = _recomputed(c.W, c.B, c.C, result.pre_activation, result.targets, result.weights)
     trivial = float(np.dot(result.weights, [h2_norm_squared(t) for t in result.targets]))
-    for i, (stored, computed) in enumerate(zip(result.task_costs, np.maximum(ev.task_costs, 0))):
+    clipped = np.maximum(ev.task_costs, 0)
+    for i, (stored, computed) in enumerate(zip(result.task_costs, clipped)):
         if not _close(stored, computed, trivial):
             raise InvalidInputError(f"field 'task_costs'[{i}] = {stored!r} does not match the "
                                     f"H2 error of the stored controller ({computed!r})")
-    if not _close(result.cost, float(result.weights @ np.maximum(ev.task_costs, 0)), trivial):
+    if not _close(result.cost, float(result.weights @ clipped), trivial):
         raise InvalidInputError(f"field 'cost' = {result.cost!r} does not match the cost of "
                                 f"the stored controller ({ev.cost!r})")
 

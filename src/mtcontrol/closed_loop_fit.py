@@ -130,6 +130,11 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
     seed = check_seed("seed", seed)
     maxiter = check_positive_int("maxiter", maxiter)
     restarts = check_positive_int("restarts", restarts)
+    if dynamic_range_slack is not None:
+        dynamic_range_slack = float(dynamic_range_slack)
+        if not (dynamic_range_slack >= 0 and np.isfinite(dynamic_range_slack)):
+            raise InvalidInputError("dynamic_range_slack must be a finite number >= 0, got "
+                                    f"{dynamic_range_slack!r}")
     objective = ClosedLoopObjective(targets, plants, N, weights=weights, z_max=z_max)
     open_obj = MultiTaskObjective(objective.targets, N, weights=weights, z_max=z_max)
     rng = np.random.default_rng(seed)
@@ -186,9 +191,6 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
 def _select_dynamic_range(objective, run, slack):
     """Index of the refined start with the largest worst-loop dynamic-range estimate
     among those within ``1 + slack`` of the best closed-loop cost, and the record."""
-    slack = float(slack)
-    if not (slack >= 0 and np.isfinite(slack)):
-        raise InvalidInputError(f"dynamic_range_slack must be a finite number >= 0, got {slack!r}")
     costs = np.asarray(run.cost, dtype=float)
     T = np.linspace(0.0, 10.0, 501)
     estimates = []

@@ -33,8 +33,7 @@ def h2_squared(A, B, C, *, balance=False) -> float:
     entries ``1e10`` and ``1e-5``), the norm is.
     """
     if balance:
-        _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
-        A = A * scale[None, :] / scale[:, None]
+        A, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         B, C = B / scale[:, None], C * scale[None, :]
     P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
     return float(np.trace(C @ P @ C.T))

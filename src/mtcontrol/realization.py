@@ -34,7 +34,7 @@ import scipy.linalg
 from ._validation import check_positive_float
 from .exceptions import InvalidInputError
 from .loops import as_plants, feedback_loop, loops
-from .lti import impulse_response, time_grid
+from .lti import impulse_response, spectral_abscissa, time_grid
 from .simulation import nonlinear_impulse_response, pre_activation_peak
 
 __all__ = ["LinearRange", "linear_range", "realize", "DEFAULT_OUTPUT", "DEFAULT_MARGIN"]
@@ -136,8 +136,8 @@ def _largest_size(err, a0, tol, tries, ratio):
         else:
             guess = a * 0.9 * tol / e if 0 < e < math.inf else a * (1e3 if e == 0 else 1e-3)
             a = min(max(guess, a * 1e-3), a * 1e3)
-            if math.isfinite(hi):
-                a = min(a, math.sqrt(a * hi) if a >= hi else a)
+            if math.isfinite(hi) and a >= hi:
+                a = math.sqrt(a * hi)
     return lo, e_lo
 
 
@@ -210,7 +210,7 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
     for i, lin in enumerate(loops(result, P, desired=False)):
         n_p = P[i].A.shape[0]
         out["state_output"][i] = _state_output(lin, n_p, T)
-        if np.max(np.linalg.eigvals(np.asarray(lin.A)).real) >= 0:
+        if spectral_abscissa(lin) >= 0:
             continue
         y_l = impulse_response(lin, T, input=input)[:, 0]
         gain = pre_activation_peak(P[i], result.controller, result.D[i], T, input=input)

@@ -93,9 +93,10 @@ def _matrix(value, name: str, label: str) -> np.ndarray:
         raise InvalidInputError(f"{label}: {name} must be a 2-D matrix, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"{label}: {name} has NaN or inf entries")
-    if arr.size and np.max(np.abs(arr)) > ENTRY_LIMIT:
+    peak = np.max(np.abs(arr)) if arr.size else 0.0
+    if peak > ENTRY_LIMIT:
         raise InvalidInputError(
-            f"{label}: {name} has an entry of magnitude {np.max(np.abs(arr)):.3g}, beyond "
+            f"{label}: {name} has an entry of magnitude {peak:.3g}, beyond "
             f"{ENTRY_LIMIT:.0e}: products such as B B^T would overflow float64")
     return arr
 

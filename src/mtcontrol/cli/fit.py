@@ -70,13 +70,13 @@ def register(sub) -> None:
 def run(args) -> int:
     check_options(args)
     output_file(args.out, "--out")
-    max_memory(args.max_memory)
+    memory_limit = max_memory(args.max_memory)
     targets = read_targets(args)
     result = fit(targets, args.order, seed=args.seed, method=args.method,
                  restarts=args.restarts, maxiter=args.maxiter,
                  weights=None if args.weights == "none" else args.weights,
                  z_max=args.z_max, progress=args.progress,
-                 max_memory=max_memory(args.max_memory))
+                 max_memory=memory_limit)
     print(report(result))
     if args.out:
         print(f"saved {result.save(args.out)}")
