@@ -9,13 +9,11 @@ from hypothesis import strategies as st
 
 from mtcontrol import fit
 from mtcontrol.activation import logit
-from mtcontrol.closed_loop_fit import fit_closed_loop
+from mtcontrol.closed_loop_fit import _stabilize, fit_closed_loop
 from mtcontrol.closed_loop_objective import ClosedLoopObjective
 from mtcontrol.controller import NeuralController
 from mtcontrol.loops import feedback_loop, loop_errors, loops, neural_loop
 from mtcontrol.lti import impulse_response, spectral_abscissa
-from mtcontrol.lti import kron_sum as _kron_sum
-from mtcontrol.lti import solve_kron as _solve_kron
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
 from mtcontrol.results import STATUS_MESSAGES, FitResult
 from mtcontrol.simulation import nonlinear_impulse_response, simulate_segments
@@ -189,17 +187,6 @@ def test_switching_bad_input():
 
 # -- the closed-loop objective -------------------------------------------------------
 
-@settings(max_examples=10, deadline=None)
-@given(st.integers(0, 10_000), st.integers(1, 4), st.integers(1, 4))
-def test_kron_solver_matches_scipy(seed, n, m):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n)) - 3 * n * np.eye(n)
-    B = rng.standard_normal((m, m)) - 3 * m * np.eye(m)
-    Q = rng.standard_normal((n, m))
-    X = _solve_kron(_kron_sum(A, B), Q[..., None], n, m)[..., 0]
-    np.testing.assert_allclose(X, scipy.linalg.solve_sylvester(A, B, Q), rtol=1e-9, atol=1e-12)
-
-
 def pendulum_pair(weights="relative", **kw):
     targets = [CONTROLLERS["pendulum"], CONTROLLERS["pendulum_friction"]]
     plants = [PLANTS["pendulum"], PLANTS["pendulum_friction"]]
@@ -356,10 +343,15 @@ def test_continuation_brings_an_unstable_start_into_the_stable_set():
     obj = ClosedLoopObjective(targets, plants, 2, weights="relative")
     x = stabilizing_theta(obj)
     assert obj.abscissae(x)[0, 1] > 1.0
+    theta, used = _stabilize(obj, x, stage_iter=30, max_stages=12, callback=None)
+    assert theta is not None and used > 0 and obj.abscissae(theta).max() < 0
+    # The start is kept beside the open-loop stage's (one of them here).
     W, B, C, z = obj.unpack(x)
-    result = fit_closed_loop(targets, plants, 2, weights="relative", maxiter=50,
+    result = fit_closed_loop(targets, plants, 2, restarts=1, maxiter=50,
+                             open_loop_maxiter=50,
                              init={"W": W, "B": B, "C": C, "pre_activation": z})
-    assert result.info["closed_loop_stable"] and result.info["stabilized_starts"] == 1
+    assert result.info["starts"] == 2
+    assert result.info["closed_loop_stable"] and result.info["stabilized_starts"] >= 1
     assert max(loop_errors(result, plants)["abscissa"]) < 0
     assert_status_contract(result)
     assert_closed_loop_info_is_the_loops(result, plants)

@@ -54,7 +54,8 @@ def test_fit_is_deterministic_for_a_seed(targets, result):
     assert again.cost == result.cost
     np.testing.assert_array_equal(again.controller.W, result.controller.W)
     other = fit(targets, 3, seed=6, restarts=4, maxiter=300)
-    assert not np.array_equal(other.controller.W, result.controller.W)
+    # The random starts follow the seed (the kept one may be the seed-free Theorem 3 start).
+    assert other.info["restart_costs"] != result.info["restart_costs"]
 
 
 def test_save_and_load_round_trip(tmp_path, result):

@@ -15,7 +15,7 @@ from mtcontrol._subproblems import (
 )
 from mtcontrol.activation import sigmoid
 from mtcontrol.bounds import upper_bound
-from mtcontrol.multitask_objective import MultiTaskObjective, _consistent
+from mtcontrol.multitask_objective import MultiTaskObjective, terms_consistent
 from mtcontrol.objective import cost_and_gradient, evaluate_cost
 from mtcontrol.optimize import (
     EARLY_HALVING_CUTS,
@@ -92,7 +92,7 @@ def test_consistency_test_of_the_h2_terms():
     h2 = np.array([1.0, 1.0, 1.0, 1.0])
     S22 = np.array([0.5, -0.2, 4.0, 0.0])
     S12 = np.array([0.6, 0.0, 2.5, 0.0])   # |S12| <= sqrt(h2 S22) fails in case 3 only
-    assert _consistent(h2, S12, S22).tolist() == [True, False, False, True]
+    assert terms_consistent(h2, S12, S22).tolist() == [True, False, False, True]
 
 
 @settings(max_examples=10, deadline=None)

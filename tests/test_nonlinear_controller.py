@@ -21,8 +21,9 @@ from mtcontrol.activation import logit
 from mtcontrol.closed_loop_fit import fit_closed_loop
 from mtcontrol.controller import NeuralController
 from mtcontrol.exceptions import InvalidInputError
+from mtcontrol.h2 import h2_squared
 from mtcontrol.loops import dynamic_range_estimate, loops
-from mtcontrol.lti import h2_squared, impulse_response
+from mtcontrol.lti import impulse_response
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
 from mtcontrol.results import FitResult
 from mtcontrol.simulation import nonlinear_impulse_response

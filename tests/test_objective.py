@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from conftest import stable_W
 from mtcontrol.activation import sigmoid
 from mtcontrol.exceptions import NotHurwitzError
-from mtcontrol.multitask_objective import MultiTaskObjective, _eig_with_inverse
+from mtcontrol.multitask_objective import MultiTaskObjective, eig_with_inverse
 from mtcontrol.objective import cost_and_gradient, evaluate_cost, task_costs
 from mtcontrol.targets import random_targets
 
@@ -91,7 +91,7 @@ def test_batched_objective_equals_reference(seed, N, M):
     # condition 2e4) the reference's gradients on the given realization and on a
     # balanced one of the same target differ by 1.5e-9 relative, the batched one from
     # the former by 4e-9.  Compare where the realization allows 1e-10.
-    assume(all(_eig_with_inverse(np.asarray(t.A))[3] < 100 for t in targets))
+    assume(all(eig_with_inverse(np.asarray(t.A))[3] < 100 for t in targets))
     obj = MultiTaskObjective(targets, N, z_max=20.0)
     K = 4
     thetas = np.stack([obj.pack(*controller_parameters(rng, N, 1, 1, M)[:3],

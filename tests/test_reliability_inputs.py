@@ -18,6 +18,7 @@ from mtcontrol._memory import check_fit_memory, fit_memory_estimate
 from mtcontrol._serialize import dumps
 from mtcontrol.cli import main
 from mtcontrol.exceptions import InvalidInputError
+from mtcontrol.h2 import h2_error
 from mtcontrol.io import load_targets, save_targets
 from mtcontrol.multitask_objective import MultiTaskObjective
 from mtcontrol.results import FitResult
@@ -251,20 +252,20 @@ def test_10_bad_options_are_one_line_naming_the_option(tmp_path, capsys, monkeyp
 
 
 def test_10_h2_errors_are_never_negative_and_the_cost_is_their_sum():
-    # A target the controller matches exactly: rounding alone decides the sign.
+    # A target the controller matches exactly: the error is zero up to rounding (the
+    # eigenbasis path gave -2.8e-17 at scale 7); the doubtful value is recomputed on the
+    # accurate path, which resolves it to within its error estimate of zero.
     target = ([[-2.0]], [[1.0]], [[1.0]])
-    signs = set()
-    for scale in (1.0, 7.0, 0.1, 13.0):  # 7: the raw error is -2.8e-17
+    for scale in (1.0, 7.0, 0.1, 13.0):
         objective = MultiTaskObjective([target], 1, z_max=math.inf)
         W, B, C = np.array([[-2.0]]), np.array([[scale]]), np.array([[1.0 / scale]])
         theta = objective.pack(W, B, C, np.zeros((1, 1)))
         raw = objective.evaluate_tasks(theta)[2]
+        accurate = h2_error(target, -np.eye(1) + 0.5 * W, B, C)
         result = FitResult.from_objective(objective, theta, method="bfgs", seed=0,
                                           converged=True, nit=1, history=[], start_time=0.0)
-        assert abs(raw[0]) < 1e-12
-        signs.add(np.sign(raw[0]))
+        assert 0.0 <= raw[0] < 1e-12 and abs(accurate.value) <= accurate.error
         assert result.task_costs[0] >= 0.0 and result.cost == result.task_costs[0]
-    assert -1.0 in signs  # the clipping was exercised
 
 
 def test_10_no_improvement_over_the_trivial_controller_is_said():

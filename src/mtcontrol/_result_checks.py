@@ -22,11 +22,17 @@ from .objective import evaluate_cost
 from .targets import as_target, as_targets, h2_norm_squared
 
 __all__ = ["fit_fields", "check_fit_result", "adapt_fields", "check_adapt_result",
-           "COST_RTOL"]
+           "COST_RTOL", "COST_ERROR_FACTOR"]
 
-#: Relative tolerance of the recomputed costs (the optimizer's eigenbasis solves and the
-#: reference Schur solves agree to about 1e-10 on well-conditioned controllers).
+#: Relative tolerance of the recomputed costs.  Files are written from the accurate path
+#: (:func:`mtcontrol.h2.h2_error`), which another machine reproduces to its last few
+#: digits; the check adds, per cost, a multiple of the recomputation's own error
+#: estimate (which grows with the conditioning of the stored controller), so a cost far
+#: smaller than the terms it is the difference of is judged by what can be resolved.
 COST_RTOL = 1e-6
+
+#: How many times its error estimate a recomputed cost may be off.
+COST_ERROR_FACTOR = 10.0
 
 
 def _get(data, name):
@@ -181,14 +187,21 @@ def _recomputed(W, B, C, z, targets, weights=None):
                                 "fit") from None
 
 
-def _close(stored, computed, scale):
-    return abs(stored - computed) <= COST_RTOL * max(abs(computed), 1e-9 * scale) + 1e-300
+def _close(stored, computed, accuracy):
+    return abs(stored - computed) <= (COST_RTOL * abs(computed) + COST_ERROR_FACTOR * accuracy
+                                      + 1e-300)
+
+
+def _mismatch(field, stored, computed, what):
+    return InvalidInputError(f"field {field} = {float(stored):.10g} does not match {what} "
+                             f"of the stored controller ({float(computed):.10g})")
 
 
 def check_fit_result(result) -> None:
     """Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless every linearization
     of ``result`` is Hurwitz and its ``cost`` and ``task_costs`` are what its controller
-    gives.
+    gives (recomputed on the accurate path, within :data:`COST_RTOL` and
+    :data:`COST_ERROR_FACTOR` times the recomputation's error estimate).
 
     Parameters
     ----------
@@ -196,15 +209,14 @@ def check_fit_result(result) -> None:
     """
     c = result.controller
     ev = _recomputed(c.W, c.B, c.C, result.pre_activation, result.targets, result.weights)
-    trivial = float(np.dot(result.weights, [h2_norm_squared(t) for t in result.targets]))
     clipped = np.maximum(ev.task_costs, 0)
-    for i, (stored, computed) in enumerate(zip(result.task_costs, clipped)):
-        if not _close(stored, computed, trivial):
-            raise InvalidInputError(f"field 'task_costs'[{i}] = {stored!r} does not match the "
-                                    f"H2 error of the stored controller ({computed!r})")
-    if not _close(result.cost, float(result.weights @ clipped), trivial):
-        raise InvalidInputError(f"field 'cost' = {result.cost!r} does not match the cost of "
-                                f"the stored controller ({ev.cost!r})")
+    for i, (stored, computed, acc) in enumerate(zip(result.task_costs, clipped,
+                                                    ev.task_accuracy)):
+        if not _close(stored, computed, acc):
+            raise _mismatch(f"'task_costs'[{i}]", stored, computed, "the H2 error")
+    weighted = float(result.weights @ clipped)
+    if not _close(result.cost, weighted, float(result.weights @ ev.task_accuracy)):
+        raise _mismatch("'cost'", result.cost, weighted, "the cost")
 
 
 def adapt_fields(data) -> dict:
@@ -255,14 +267,13 @@ def check_adapt_result(result) -> None:
     result : AdaptResult
     """
     trivial = h2_norm_squared(result.target)
-    if not _close(result.trivial, trivial, trivial):
-        raise InvalidInputError(f"field 'trivial' = {result.trivial!r} is not the squared H2 "
-                                f"norm of the target ({trivial!r})")
+    if not _close(result.trivial, trivial, 0.0):
+        raise InvalidInputError(f"field 'trivial' = {float(result.trivial):.10g} is not the "
+                                f"squared H2 norm of the target ({trivial:.10g})")
     if result.status == 3:
         return
     c = result.controller
-    error = max(float(_recomputed(c.W, c.B, c.C, result.pre_activation,
-                                  [result.target]).cost), 0.0)
-    if not _close(result.h2_error, error, trivial):
-        raise InvalidInputError(f"field 'h2_error' = {result.h2_error!r} does not match the "
-                                f"H2 error of the stored controller ({error!r})")
+    ev = _recomputed(c.W, c.B, c.C, result.pre_activation, [result.target])
+    error = max(float(ev.cost), 0.0)
+    if not _close(result.h2_error, error, float(ev.task_accuracy[0])):
+        raise _mismatch("'h2_error'", result.h2_error, error, "the H2 error")

@@ -12,7 +12,8 @@ import numbers
 
 from .exceptions import InvalidInputError
 
-__all__ = ["check_positive_int", "check_seed", "check_positive_float", "check_choice"]
+__all__ = ["check_positive_int", "check_seed", "check_positive_float", "check_choice",
+           "check_gain_penalty"]
 
 
 def check_positive_int(name: str, value, minimum: int = 1) -> int:
@@ -49,4 +50,14 @@ def check_choice(name: str, value, choices) -> str:
     """``value`` if it is one of ``choices``."""
     if value not in choices:
         raise InvalidInputError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+    return value
+
+
+def check_gain_penalty(value, name: str = "gain_penalty") -> float:
+    """The conditioning weight ``gain_penalty`` as a float ``>= 0`` (finite)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not (value >= 0 and math.isfinite(value)):
+        raise InvalidInputError(f"{name} must be a finite number >= 0, got {value!r}")
     return value

@@ -18,9 +18,11 @@ import numpy as np
 from ._defaults import Z_MAX
 from ._progress import progress_callback
 from ._validation import check_positive_int, check_seed
+from .activation import sigmoid
 from .controller import NeuralController
 from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
+from .objective import evaluate_cost
 from .optimize import batch_trust_region, halving_schedule
 from .results import STATUS_MESSAGES, AdaptResult, FitResult
 from .targets import as_target, h2_norm_squared
@@ -42,8 +44,10 @@ class BiasObjective:
         self.controller = controller
         self.objective = MultiTaskObjective([target], controller.N, z_max=z_max)
         o = self.objective
-        self._fixed = np.concatenate([controller.W.ravel(), controller.B.ravel(),
-                                      controller.C.ravel()])
+        # The fixed network in its balanced gauge: the same linearizations for every
+        # z (the gauge commutes with D), in a realization the solves are accurate in.
+        _, fixed = o.coordinates.gauge(controller.W, controller.B, controller.C)
+        self._fixed = np.concatenate([M.ravel() for M in fixed])
         self._z = slice(self._fixed.size, o.n_params)
         self.n_params = controller.N
 
@@ -163,7 +167,9 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
                                  prune=halving_schedule(len(x0), maxiter), callback=callback)
     best = int(np.argmin(run.cost))
     z = problem.objective.z_from_zeta(run.x[best])
-    error = max(float(run.cost[best]), 0.0)  # rounding below zero is clipped
+    # Reported from the accurate path; below zero only within its error of zero.
+    error = max(float(evaluate_cost(controller.W, controller.B, controller.C,
+                                    sigmoid(z)[None], [target]).cost), 0.0)
     info["run_errors"] = run.cost.tolist()
     converged = bool(run.converged[best])
     status = 0 if converged else 1

@@ -44,15 +44,9 @@ from ._validation import check_positive_int
 from .activation import logit, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
+from .h2 import h2_squared
 from .l1_bound import LAMBERT_W, RHO_STAR, ScalarL1Bound, l1_error, scalar_l1_lower_bound
-from .lti import (
-    HSV_RTOL,
-    BalancedRealization,
-    balanced_realization,
-    h2_squared,
-    hinf_norm,
-    peak_norm,
-)
+from .lti import HSV_RTOL, BalancedRealization, balanced_realization, hinf_norm, peak_norm
 from .objective import NotHurwitzError, evaluate_cost
 from .targets import Target, as_targets, h2_norm_squared
 

@@ -7,6 +7,23 @@ small H2 error of the controller does not keep the loop stable (for the Fig. 2 p
 *closed loops* (:class:`~mtcontrol.closed_loop_objective.ClosedLoopObjective`), which
 is finite only while every neural loop is stable, so every accepted iterate keeps every
 loop stable.
+
+The search (measured in ``benchmarks/closed_loop_quality.py``):
+
+1. starts in open-loop space: the ``"multistart"`` method of :func:`mtcontrol.fit` on
+   the relative open-loop objective (the Theorem 3 construction and random starts,
+   :func:`~mtcontrol.starts.multistart_starts`), every run's end point kept, and the
+   user's ``init``;
+2. each start brought into the stable set by a continuation in the stability shift
+   (:func:`_stabilize`);
+3. the stabilized starts refined together by the batched trust region with successive
+   halving (:func:`~mtcontrol.optimize.batch_trust_region`);
+4. the survivors' costs recomputed on the accurate path
+   (:func:`mtcontrol.h2.h2_error`), and the best verified one kept.
+
+Every stage holds the network in its balanced gauge and, with ``gain_penalty``, bounds
+its size: measured on the Fig. 2 plants, both the loop errors and their spread over
+seeds fall by an order of magnitude (``benchmarks/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -14,21 +31,26 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from ._defaults import Z_MAX
+from ._defaults import GAIN_PENALTY, Z_MAX
 from ._progress import progress_callback
 from ._validation import check_positive_int, check_seed
 from .activation import sigmoid
 from .closed_loop_objective import ClosedLoopObjective
 from .controller import NeuralController
 from .exceptions import InvalidInputError
-from .loops import dynamic_range_estimate
+from .loops import dynamic_range_estimate, loop_errors
 from .multitask_objective import MultiTaskObjective
-from .optimize import batch_bfgs
+from .optimize import batch_bfgs, batch_trust_region, halving_schedule
 from .results import STATUS_MESSAGES, FitResult
-from .starts import initial_point, random_starts
+from .starts import closed_loop_budget, initial_point, multistart_starts, run_multistart
 
 __all__ = ["fit_closed_loop", "closed_loop_info"]
+
+#: How many refined runs have their cost recomputed on the accurate path before one is
+#: chosen (the fast path's ranking is trusted beyond that).
+VERIFIED = 4
 
 
 def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, callback):
@@ -41,7 +63,8 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
     bound as any pole approaches ``s``.  ``mu`` starts equal to the matching term and
     grows tenfold whenever a stage fails to move ``alpha`` by a tenth of its distance
     to 0.  The shift never increases, and every accepted iterate keeps ``alpha`` below
-    it, so ``alpha`` stays under a non-increasing bound.
+    it, so ``alpha`` stays under a non-increasing bound.  Each stage starts from the
+    balanced gauge.
 
     Returns
     -------
@@ -52,6 +75,7 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
     """
     used, factor, shift, last = 0, 1.0, np.inf, None
     for _ in range(max_stages + 1):
+        theta = objective.normalize(theta)
         alpha = float(objective.abscissae(theta).max())
         if alpha < 0 and np.isfinite(objective.evaluate(theta)[0]):
             return theta, used
@@ -59,7 +83,8 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
             factor *= 10.0
         last = alpha
         shift = min(shift, alpha + max(0.05, 0.5 * abs(alpha)))
-        c0 = objective.with_shift(shift).evaluate(theta)[0]
+        shifted = objective.with_shift(shift)
+        c0 = shifted.evaluate(theta)[0]
         b0 = objective.with_shift(shift, 1.0).evaluate(theta)[0] - c0
         if not (np.isfinite(c0) and np.isfinite(b0)) or b0 <= 0:
             return None, used
@@ -70,23 +95,48 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
     return None, used
 
 
-def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, weights=None,
-                    z_max=Z_MAX, init=None, progress=False, stage_iter=30, max_stages=12,
-                    open_loop_maxiter=None, dynamic_range_slack=None) -> FitResult:
+def _refine(objective, X, maxiter, callback):
+    """The stabilized starts ``X`` refined together: the trust region with relative
+    steps and successive halving, the gauge held at every model refresh."""
+    schedule = halving_schedule(len(X), maxiter)
+    run = batch_trust_region(objective, X, maxiter=maxiter, hessian_every=50, scaled=True,
+                             prune=schedule, arrow=objective.arrow,
+                             normalize=objective.normalize, callback=callback)
+    return run, schedule
+
+
+def _verified_choice(objective, run, slack):
+    """The refined run to keep: of the :data:`VERIFIED` runs with the lowest objective
+    (fast path), the one whose weighted loop errors, recomputed on the accurate path,
+    are lowest (with ``slack``, see :func:`_select_dynamic_range`).
+
+    Returns the index, the verified costs ``{index: cost}`` and the selection record.
+    """
+    finite = np.flatnonzero(np.isfinite(run.cost))
+    order = finite[np.argsort(run.cost[finite], kind="stable")][:VERIFIED]
+    verified = {int(k): objective.accurate_cost(run.x[k]) for k in order}
+    ok = {k: c for k, c in verified.items() if np.isfinite(c)}
+    if not ok:
+        return None, verified, None
+    if slack is not None:
+        best, record = _select_dynamic_range(objective, run.x, ok, slack)
+        return best, verified, record
+    return min(ok, key=ok.get), verified, None
+
+
+def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
+                    weights="relative", z_max=Z_MAX, gain_penalty=GAIN_PENALTY, init=None,
+                    progress=False, stage_iter=30, max_stages=12, open_loop_maxiter=None,
+                    dynamic_range_slack=None) -> FitResult:
     """Fit the neural controller so that its closed loops match the desired closed loops.
 
     Minimizes the :class:`ClosedLoopObjective` (the H2 distance between the loop of
     plant ``i`` with target ``i`` and the loop of plant ``i`` with the linearized neural
-    controller of task ``i``), which is finite only while every neural loop is stable;
-    the line search rejects any step that leaves that set, so from a stabilizing start
-    every accepted iterate -- and the result -- keeps every loop stable.
-
-    Starts: without ``init``, an open-loop fit (the paper's objective with relative
-    weights ``w_i = 1 / ||Sigma_i^D||^2``, ``restarts`` random starts, all kept); with
-    ``init``, those points only.  Starts whose loops are unstable are first brought into
-    the stable set by a continuation in the stability shift (:func:`_stabilize`), and
-    dropped if that fails.  All stabilized starts are refined together by BFGS and the
-    one with the lowest closed-loop cost is returned.
+    controller of task ``i``, plus ``gain_penalty`` times the network's size), which is
+    finite only while every neural loop is stable; the optimizers reject any step that
+    leaves that set, so from a stabilizing start every accepted iterate -- and the
+    result -- keeps every loop stable.  The search is in the module docstring
+    (:mod:`mtcontrol.closed_loop_fit`).
 
     Parameters
     ----------
@@ -95,129 +145,159 @@ def fit_closed_loop(targets, plants, N, *, seed=0, maxiter=2000, restarts=8, wei
     plants : sequence or dict of control.StateSpace
         One plant per target.
     N : int
-    seed, maxiter, restarts, z_max, init, progress
-        As in :func:`mtcontrol.fit`; ``maxiter`` bounds the closed-loop BFGS.
+        The controller order.
+    seed : int
+        Seed of the random starts; the result is deterministic for a given seed.
+    restarts : int, optional
+        Starts of the open-loop stage (default :func:`~mtcontrol.starts.closed_loop_budget`).
+    maxiter : int, optional
+        Iterations of the closed-loop refinement (default from the budget).
     weights : None, "relative" or (M,) array_like
-        Weights of the closed-loop terms (see :class:`ClosedLoopObjective`); the
-        recorded open-loop cost uses the same specification on the controllers.
+        Weights of the closed-loop terms (see :class:`ClosedLoopObjective`; default
+        ``"relative"``: each loop's error relative to the desired loop's squared norm);
+        the recorded open-loop cost uses the same specification on the controllers.
+    z_max : float
+        Bound on the pre-activations ``|z_i|``.
+    gain_penalty : float
+        Weight of the conditioning term: the network's size that no diagonal rescaling
+        can shrink (:meth:`~mtcontrol.coordinates.NetworkCoordinates.gain`), added to
+        every stage's objective (0: none).  The default was chosen by measurement
+        (``benchmarks/closed_loop_quality.py``).
+    init : FitResult, mapping or list of them, optional
+        Extra starts (see :func:`~mtcontrol.starts.initial_point`), beside the open-loop
+        stage's.
+    progress : bool or None
+        Show a progress bar (``None``: only on a terminal).
     stage_iter, max_stages : int
         BFGS iterations per continuation stage and the most stages per start.
     open_loop_maxiter : int, optional
-        Iterations of the open-loop start fit (default ``maxiter``).
+        Iterations of the open-loop stage (default from the budget).
     dynamic_range_slack : float, optional
         Trade loop error for dynamic range (:func:`mtcontrol.linear_range`): among the
-        refined starts whose closed-loop cost is at most ``1 + dynamic_range_slack``
+        verified runs whose closed-loop cost is at most ``1 + dynamic_range_slack``
         times the best, return the one whose worst loop has the largest
         :func:`~mtcontrol.loops.dynamic_range_estimate` (default: the best cost).
-        The rescaling that sets the linear range cannot change the dynamic range; the
-        choice among fits can.  ``info["selection"]`` records the candidates.
+        ``info["selection"]`` records the candidates.
 
     Returns
     -------
     FitResult
         ``cost`` and ``task_costs`` are the controllers' (open-loop) H2 errors, as for
-        every fit; ``method`` is ``"closed-loop"`` and ``info`` holds ``objective``
-        (``"closed-loop"``), ``closed_loop_cost``, ``closed_loop_errors`` (unweighted
-        per loop), ``closed_loop_relative_errors`` (over ``||desired loop||^2``),
-        ``closed_loop_abscissa`` (largest pole real part per loop),
-        ``closed_loop_stable``, ``closed_loop_weights``, ``plants`` (their ``A, B, C``),
-        ``stabilized_starts`` and ``start_costs``.  If no start could be stabilized,
-        the best open-loop start is returned with ``success = False``, a message
-        saying so and ``closed_loop_stable = False``.
+        every fit; ``method`` is ``"closed-loop"`` and ``info`` holds the closed-loop
+        figures of :func:`closed_loop_info` (recomputed on the accurate path),
+        ``gain_penalty``, ``starts``, ``stabilized_starts``, ``restart_costs`` (the
+        final closed-loop objective of every refined run), ``verified_costs``,
+        ``schedule``, ``continuation_iterations``, ``restarts``, ``maxiter`` and
+        ``open_loop_maxiter``.  If no start could be stabilized, the best open-loop
+        start is returned with ``success = False``, status 2 and
+        ``closed_loop_stable = False``.
     """
     start_time = time.perf_counter()
     N = check_positive_int("N", N)
     seed = check_seed("seed", seed)
-    maxiter = check_positive_int("maxiter", maxiter)
-    restarts = check_positive_int("restarts", restarts)
+    for name, value in (("restarts", restarts), ("maxiter", maxiter),
+                        ("open_loop_maxiter", open_loop_maxiter)):
+        if value is not None:
+            check_positive_int(name, value)
+    stage_iter = check_positive_int("stage_iter", stage_iter)
+    max_stages = check_positive_int("max_stages", max_stages, minimum=0)
     if dynamic_range_slack is not None:
         dynamic_range_slack = float(dynamic_range_slack)
         if not (dynamic_range_slack >= 0 and np.isfinite(dynamic_range_slack)):
             raise InvalidInputError("dynamic_range_slack must be a finite number >= 0, got "
                                     f"{dynamic_range_slack!r}")
-    objective = ClosedLoopObjective(targets, plants, N, weights=weights, z_max=z_max)
-    open_obj = MultiTaskObjective(objective.targets, N, weights=weights, z_max=z_max)
+    objective = ClosedLoopObjective(targets, plants, N, weights=weights, z_max=z_max,
+                                    gain_penalty=gain_penalty)
+    # The starts come from the relative open-loop objective: the unweighted one ignores
+    # targets of small norm (the aircraft's LQG has ||Sigma^D||^2 = 0.007 against 40-56).
+    warm = MultiTaskObjective(objective.targets, N, weights="relative", z_max=z_max,
+                              gain_penalty=objective.gain_penalty)
+    record = MultiTaskObjective(objective.targets, N, weights=weights, z_max=z_max)
+    budget = closed_loop_budget(objective.M, N)
+    restarts, open_loop_maxiter = restarts or budget[0], open_loop_maxiter or budget[1]
+    maxiter = maxiter or budget[2]
+    inits = [] if init is None else list(init) if isinstance(init, (list, tuple)) else [init]
+    extra = [initial_point(warm, i) for i in inits]
     rng = np.random.default_rng(seed)
+    info = {"restarts": restarts, "maxiter": maxiter, "open_loop_maxiter": open_loop_maxiter,
+            "gain_penalty": objective.gain_penalty}
 
-    with progress_callback(progress, f"closed-loop fit N={N} M={objective.M}", None) as callback:
-        if init is not None:
-            inits = init if isinstance(init, (list, tuple)) else [init]
-            starts = np.vstack([initial_point(open_obj, i)[None] for i in inits])
-        else:
-            # The unweighted open-loop cost ignores targets of small norm (the aircraft's
-            # LQG has ||Sigma^D||^2 = 0.007 against 40-56), so start from relative weights.
-            warm = MultiTaskObjective(objective.targets, N, weights="relative", z_max=z_max)
-            run = batch_bfgs(warm, random_starts(warm, restarts, rng),
-                             maxiter=open_loop_maxiter or maxiter, callback=callback)
-            starts = run.x
-        stabilized, used, selection = [], 0, None
+    with progress_callback(progress, f"closed-loop fit N={N} M={objective.M}", None) as \
+            callback, threadpool_limits(limits=1, user_api="blas"):
+        _, starts, _ = run_multistart(warm, multistart_starts(warm, restarts, rng),
+                                      open_loop_maxiter, callback=callback)
+        if extra:
+            starts = np.vstack([starts, np.vstack(extra)])
+        stabilized, used = [], 0
         for theta in starts:
             th, nit = _stabilize(objective, theta, stage_iter=stage_iter,
                                  max_stages=max_stages, callback=callback)
             used += nit
             if th is not None:
                 stabilized.append(th)
+        info.update({"starts": len(starts), "stabilized_starts": len(stabilized),
+                     "continuation_iterations": used})
+        best = None
         if stabilized:
-            run = batch_bfgs(objective, np.vstack(stabilized), maxiter=maxiter,
-                             callback=callback)
-            best = int(np.argmin(run.cost))
-            if dynamic_range_slack is not None:
-                best, selection = _select_dynamic_range(objective, run, dynamic_range_slack)
-            theta, converged, nit = run.x[best], bool(run.converged[best]), int(run.nit[best])
-            history, start_costs = run.history, run.cost.tolist()
-        else:
-            costs = open_obj.evaluate(starts)[0]
-            best = int(np.argmin(costs))
-            theta, converged, nit, history = starts[best], False, 0, []
-            start_costs = []
+            run, info["schedule"] = _refine(objective, np.vstack(stabilized), maxiter,
+                                            callback)
+            best, verified, selection = _verified_choice(objective, run, dynamic_range_slack)
+            info["restart_costs"] = run.cost.tolist()
+            info["verified_costs"] = {str(k): v for k, v in verified.items()}
+            if selection is not None:
+                info["selection"] = selection
 
-    info = closed_loop_info(objective, theta)
-    info.update({"stabilized_starts": len(stabilized), "starts": len(starts),
-                 "start_costs": start_costs, "continuation_iterations": used,
-                 "restarts": restarts, "maxiter": maxiter})
-    if selection is not None:
-        info["selection"] = selection
-    result = FitResult.from_objective(open_obj, theta, method="closed-loop", seed=seed,
+    if best is not None:
+        theta, converged, nit, history = (objective.normalize(run.x[best]),
+                                          bool(run.converged[best]), int(run.nit[best]),
+                                          run.history)
+    else:
+        costs = warm.evaluate(starts)[0]
+        k = int(np.argmin(costs))
+        theta, converged, nit, history = starts[k], False, 0, []
+    result = FitResult.from_objective(record, theta, method="closed-loop", seed=seed,
                                       converged=converged, nit=nit, history=history,
                                       start_time=start_time, info=info)
-    if not stabilized:
-        abscissa = np.round(info["closed_loop_abscissa"], 4).tolist()
+    result.info.update(closed_loop_info(result, objective))
+    if best is None:
+        abscissa = np.round(result.info["closed_loop_abscissa"], 4).tolist()
         result.success, result.status = False, 2
         result.message = (f"{STATUS_MESSAGES[2]}; returned the best open-loop start, whose "
                           f"loops are NOT all stable (largest pole real parts {abscissa})")
     return result
 
 
-def _select_dynamic_range(objective, run, slack):
-    """Index of the refined start with the largest worst-loop dynamic-range estimate
-    among those within ``1 + slack`` of the best closed-loop cost, and the record."""
-    costs = np.asarray(run.cost, dtype=float)
+def _select_dynamic_range(objective, X, costs, slack):
+    """Index of the verified run with the largest worst-loop dynamic-range estimate
+    among those within ``1 + slack`` of the best verified cost, and the record."""
     T = np.linspace(0.0, 10.0, 501)
+    low = min(costs.values())
     estimates = []
-    for k in np.flatnonzero(costs <= (1 + slack) * np.min(costs)):
-        W, B, C, z = objective.unpack(run.x[k])
+    for k in sorted(k for k, c in costs.items() if c <= (1 + slack) * low):
+        W, B, C, z = objective.unpack(X[k])
         neural = NeuralController(W, B, C)
         worst = min(dynamic_range_estimate(P, neural, sigmoid(z[i]), T)
                     for i, P in enumerate(objective.plants))
         estimates.append((worst, int(k)))
-    worst, best = max(estimates)
-    return best, {"slack": slack, "best_cost": float(np.min(costs)),
-                  "chosen_cost": float(costs[best]),
-                  "candidates": [{"start": k, "cost": float(costs[k]),
+    _, best = max(estimates)
+    return best, {"slack": slack, "best_cost": low, "chosen_cost": costs[best],
+                  "candidates": [{"start": k, "cost": costs[k],
                                   "dynamic_range_estimate": e} for e, k in estimates]}
 
 
-def closed_loop_info(objective: ClosedLoopObjective, theta) -> dict:
-    """Closed-loop diagnostics of one parameter vector (recorded in ``FitResult.info``)."""
-    alpha = objective.abscissae(theta)[0]
-    cost, _, errors = objective.evaluate_tasks(theta)
+def closed_loop_info(result: FitResult, objective: ClosedLoopObjective) -> dict:
+    """Closed-loop diagnostics of a fit (recorded in ``FitResult.info``): the loop errors
+    of :func:`mtcontrol.loop_errors` (the accurate path), their weighted sum, the
+    weights and the plants."""
+    errs = loop_errors(result, objective.plants)
+    errors = np.asarray(errs["errors"], dtype=float)
     return {
         "objective": "closed-loop",
-        "closed_loop_cost": float(cost),
-        "closed_loop_errors": np.asarray(errors, dtype=float).tolist(),
-        "closed_loop_relative_errors": (np.asarray(errors) / objective.desired_h2_squared).tolist(),
-        "closed_loop_abscissa": alpha.tolist(),
-        "closed_loop_stable": bool(np.all(alpha < 0)),
+        "closed_loop_cost": float(objective.weights @ errors),
+        "closed_loop_errors": errors.tolist(),
+        "closed_loop_relative_errors": list(errs["relative_errors"]),
+        "closed_loop_abscissa": list(errs["abscissa"]),
+        "closed_loop_stable": bool(errs["stable"]),
         "closed_loop_weights": objective.weights.tolist(),
         "plants": [{"A": P.A.tolist(), "B": P.B.tolist(), "C": P.C.tolist()}
                    for P in objective.plants],

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._defaults import GAIN_PENALTY
 from ._serialize import atomic_write_text, dumps
 from .closed_loop_fit import fit_closed_loop
 from .fitting import fit
@@ -68,9 +69,10 @@ SEGMENT = 5.0
 SETTLE = 1.0
 
 
-def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delta=1e-2,
-             horizon=10.0, progress=False, open_loop_maxiter=1000, max_extra_order=3,
-             plots=True, output=DEFAULT_OUTPUT, dynamic_range_slack=None) -> dict:
+def run_demo(out, *, order=3, seed=0, restarts=None, maxiter=None, z_max=5.0,
+             gain_penalty=GAIN_PENALTY, delta=1e-2, horizon=10.0, progress=False,
+             open_loop_maxiter=None, max_extra_order=3, plots=True, output=DEFAULT_OUTPUT,
+             dynamic_range_slack=None) -> dict:
     """Run the demo and write its files; returns the summary (also ``summary.json``).
 
     Parameters
@@ -81,20 +83,22 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
         Controller order requested (the paper uses 3).
     seed : int
         Seed of the fits' random starts.
-    restarts : int
-        Random starts per fit.
-    maxiter : int
-        BFGS iterations of the closed-loop fit.
+    restarts : int, optional
+        Starts of each fit (default: the fits' budgets).
+    maxiter : int, optional
+        Iterations of the closed-loop refinement (default: its budget).
     z_max : float
         Bound on the pre-activations ``|z|`` for both fits.
+    gain_penalty : float
+        Conditioning weight of the closed-loop fit (:func:`mtcontrol.fit_closed_loop`).
     delta : float
         Pre-activation excursion of the first impulse the linear-range search tries.
     horizon : float
         Impulse-response horizon (s).
     progress : bool
         Show progress bars.
-    open_loop_maxiter : int
-        Iterations of the open-loop start of the closed-loop fit.
+    open_loop_maxiter : int, optional
+        Iterations of the open-loop stage of the closed-loop fit (default: its budget).
     max_extra_order : int
         How far ``N`` is raised when the closed-loop fit cannot stabilize every loop.
     plots : bool
@@ -132,7 +136,8 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     for N in range(order, order + max_extra_order + 1):
         closed = fit_closed_loop(targets, plant_list, N, seed=seed, maxiter=maxiter,
                                  restarts=restarts, weights="relative", z_max=z_max,
-                                 progress=progress, open_loop_maxiter=open_loop_maxiter,
+                                 gain_penalty=gain_penalty, progress=progress,
+                                 open_loop_maxiter=open_loop_maxiter,
                                  dynamic_range_slack=dynamic_range_slack)
         attempts.append({"N": N, "stable": bool(closed.info["closed_loop_stable"]),
                          "abscissa": closed.info["closed_loop_abscissa"]})
@@ -159,7 +164,8 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
 
     summary = {
         "order_requested": order, "order_used": closed.N, "attempts": attempts,
-        "seed": seed, "restarts": restarts, "maxiter": maxiter, "z_max": z_max,
+        "seed": seed, "restarts": closed.info["restarts"], "maxiter": closed.info["maxiter"],
+        "z_max": z_max, "gain_penalty": gain_penalty,
         "delta": delta, "horizon": horizon, "plants": names,
         "dynamic_range_slack": dynamic_range_slack,
         "closed_loop_fit": {"rows": rows_closed, "seconds": closed_seconds,

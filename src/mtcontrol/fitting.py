@@ -48,21 +48,14 @@ from .activation import logit, sigmoid
 from .closed_loop_fit import fit_closed_loop
 from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
-from .optimize import (
-    SinhCoordinates,
-    batch_bfgs,
-    batch_gradient_descent,
-    batch_trust_region,
-    halving_schedule,
-)
+from .optimize import batch_bfgs, batch_gradient_descent
 from .results import FitResult
 from .starts import (
     default_budget,
-    halving_cuts,
     initial_point,
+    multistart_starts,
     random_starts,
-    run_settings,
-    structured_starts,
+    run_multistart,
 )
 from .targets import as_targets
 
@@ -116,7 +109,7 @@ class PaperCoordinates:
 
 
 def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=None,
-        weights=None, z_max=Z_MAX, init=None, plants=None, progress=False,
+        weights=None, z_max=Z_MAX, gain_penalty=None, init=None, plants=None, progress=False,
         max_memory="auto") -> FitResult:
     """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
 
@@ -152,9 +145,14 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         Extra starting points (see :func:`~mtcontrol.starts.initial_point`), run beside
         the random ones
         (and never pruned before the random ones that do worse).
+    gain_penalty : float, optional
+        Weight of the conditioning term, the network's size that no diagonal rescaling
+        can shrink (:meth:`mtcontrol.coordinates.NetworkCoordinates.gain`).  Default: 0
+        (the paper's objective as it stands), or with ``plants`` the closed-loop fit's
+        measured default.
     plants : sequence of control.StateSpace, optional
         One plant per target: fit the closed loops instead of the controllers
-        (:func:`mtcontrol.fit_closed_loop`).
+        (:func:`mtcontrol.fit_closed_loop`; ``method`` must then be the default).
     progress : bool or None
         Show a tqdm progress bar over iterations (``None``: only on a terminal).
     max_memory : "auto", float or None
@@ -183,9 +181,10 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     if maxiter is not None:
         maxiter = check_positive_int("maxiter", maxiter)
     if plants is not None:
-        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter or 2000,
-                               restarts=restarts or 8, weights=weights, z_max=z_max,
-                               init=init, progress=progress)
+        penalty = {} if gain_penalty is None else {"gain_penalty": gain_penalty}
+        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
+                               restarts=restarts, weights=weights, z_max=z_max,
+                               init=init, progress=progress, **penalty)
     targets = as_targets(targets)
     if method == "multistart":
         budget = default_budget(len(targets), N)
@@ -198,14 +197,11 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     check_fit_memory([t.n for t in targets], N, targets[0].m, targets[0].p,
                      restarts + len(inits), method, max_memory)
     status(progress, f"fit: preparing {len(targets)} targets and {restarts} starts (N = {N})")
-    objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max)
+    objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max,
+                                   gain_penalty=gain_penalty or 0.0)
     rng = np.random.default_rng(seed)
     if method == "multistart":
-        # Starts with self-inhibition (fast neurons) and spread gains reach the deep
-        # minima far more often than small random ones (benchmarks/RESULTS.md).
-        x0 = np.vstack([structured_starts(objective),
-                        random_starts(objective, restarts, rng, self_inhibition=(0.5, 50.0),
-                                      z_scale=3.0)])[:restarts]
+        x0 = multistart_starts(objective, restarts, rng)
     else:
         x0 = random_starts(objective, restarts, rng)
     if inits:
@@ -222,14 +218,8 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback, \
             threadpool_limits(limits=1, user_api="blas"):
         if method == "multistart":
-            survivors, hessian_every = run_settings(objective.n_params)
-            schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), N), survivors)
-            view = SinhCoordinates(objective)
-            run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
-                                     hessian_every=hessian_every, prune=schedule,
-                                     scaled=False, arrow=objective.arrow, callback=callback)
-            info["schedule"] = schedule
-            x_best_all = view.to_theta(run.x)
+            run, x_best_all, info["schedule"] = run_multistart(objective, x0, maxiter,
+                                                               callback=callback)
         elif method == "bfgs":
             run = batch_bfgs(objective, x0, maxiter=maxiter, callback=callback)
             x_best_all = run.x
@@ -240,7 +230,11 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
             x_best_all = view.from_paper(run.x)
     best = int(np.argmin(run.cost))
     info["restart_costs"] = run.cost.tolist()
-    return FitResult.from_objective(objective, x_best_all[best], method=method, seed=seed,
+    if objective.gain_penalty:
+        info["gain_penalty"] = objective.gain_penalty
+    # The network is returned in its balanced realization (the same linearizations).
+    theta = objective.normalize(x_best_all[best])
+    return FitResult.from_objective(objective, theta, method=method, seed=seed,
                                     converged=bool(run.converged[best]),
                                     nit=int(run.nit[best]), history=run.history,
                                     start_time=start_time, info=info)

@@ -24,7 +24,8 @@ import scipy.linalg
 
 from .controller import NeuralController
 from .exceptions import InvalidInputError
-from .lti import h2_squared, spectral_abscissa
+from .h2 import gramian, h2_error
+from .lti import spectral_abscissa
 from .targets import Plant, Target, as_plant
 
 __all__ = ["as_plants", "as_controller", "loop_matrices", "feedback_loop", "neural_loop",
@@ -197,18 +198,15 @@ def loop_errors(result, plants) -> dict:
     for desired, neural in loops(result, plants):
         alpha = spectral_abscissa(neural)
         abscissa.append(alpha)
-        A_d, B_d, C_d = (np.asarray(M, dtype=float) for M in (desired.A, desired.B, desired.C))
-        norm = h2_squared(A_d, B_d, C_d)
+        first = gramian(*(np.asarray(M, dtype=float) for M in (desired.A, desired.B, desired.C)))
         if alpha >= 0:
             errors.append(np.inf)
             relative.append(np.inf)
             continue
-        A_n, B_n, C_n = (np.asarray(M, dtype=float) for M in (neural.A, neural.B, neural.C))
-        # Balanced: a rescaled network (FitResult.rescaled) gives badly scaled loops.
-        e = h2_squared(scipy.linalg.block_diag(A_d, A_n), np.vstack([B_d, B_n]),
-                       np.hstack([C_d, -C_n]), balance=True)
-        errors.append(max(e, 0.0))
-        relative.append(max(e, 0.0) / norm)
+        # Accurate on any realization (a rescaled network gives badly scaled loops).
+        e = h2_error(first, *(np.asarray(M, dtype=float) for M in (neural.A, neural.B, neural.C)))
+        errors.append(max(e.value, 0.0))
+        relative.append(max(e.value, 0.0) / first.h2)
     return {"errors": errors, "relative_errors": relative, "abscissa": abscissa,
             "stable": bool(np.all(np.array(abscissa) < 0))}
 

@@ -1,10 +1,10 @@
 """General numerics of linear time-invariant systems ``(A, B, C)`` with zero feedthrough.
 
-Nothing here is specific to the paper: squared H2 norms and Gramians by Lyapunov
-equations, balanced minimal realizations (square-root method), the H-infinity norm,
-the peak of the impulse response ``sup_t ||C e^{At} B||_2``, impulse responses by
-exact matrix-exponential stepping, poles and spectral abscissae, and the Kronecker-sum
-solves of batched Sylvester equations.
+Nothing here is specific to the paper: Gramians by Lyapunov equations, balanced
+minimal realizations (square-root method), the H-infinity norm, the peak of the impulse
+response ``sup_t ||C e^{At} B||_2``, impulse responses by exact matrix-exponential
+stepping, poles and spectral abscissae.  Squared H2 norms and H2 errors, which must hold
+on every realization, are :mod:`mtcontrol.h2`.
 """
 
 from __future__ import annotations
@@ -17,26 +17,10 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import minimize_scalar
 
-__all__ = ["h2_squared", "gramians", "HSV_RTOL", "BalancedRealization",
-           "balanced_realization", "hinf_norm", "peak_norm", "time_grid", "impulse_response",
-           "poles", "spectral_abscissa", "kron_sum", "solve_kron"]
+__all__ = ["gramians", "HSV_RTOL", "BalancedRealization", "balanced_realization", "hinf_norm",
+           "peak_norm", "time_grid", "impulse_response", "poles", "spectral_abscissa"]
 
 _EPS = np.finfo(float).eps
-
-
-def h2_squared(A, B, C, *, balance=False) -> float:
-    """``tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for internal realizations).
-
-    ``balance=True`` first applies the diagonal similarity (powers of 2, exact) of
-    :func:`scipy.linalg.matrix_balance`: the Lyapunov solve is not invariant under
-    badly scaled coordinates (a network rescaled by ``s = 2^24`` has loop matrices with
-    entries ``1e10`` and ``1e-5``), the norm is.
-    """
-    if balance:
-        A, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
-        B, C = B / scale[:, None], C * scale[None, :]
-    P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-    return float(np.trace(C @ P @ C.T))
 
 
 def gramians(A, B, C):
@@ -366,25 +350,3 @@ def spectral_abscissa(loop) -> float:
     float
     """
     return float(poles(loop)[0].real)
-
-
-def kron_sum(A, B):
-    """The operator ``X -> A X + X B`` as a matrix on row-major ``vec(X)``.
-
-    ``A`` (..., n, n) and ``B`` (..., m, m) broadcast; the result is
-    ``(..., n m, n m)``, ``A kron I + I kron B^T``.
-    """
-    n, m = A.shape[-1], B.shape[-1]
-    lead = np.broadcast_shapes(A.shape[:-2], B.shape[:-2])
-    op = np.zeros(lead + (n, m, n, m))
-    op += np.einsum("...ij,kl->...ikjl", A, np.eye(m))
-    op += np.einsum("ij,...kl->...ikjl", np.eye(n), np.swapaxes(B, -1, -2))
-    return op.reshape(lead + (n * m, n * m))
-
-
-def solve_kron(op, rhs, n, m):
-    """Solve ``op vec(X) = vec(rhs)`` for ``X`` (..., n, m, r) given rhs (..., n, m, r)."""
-    lead = np.broadcast_shapes(op.shape[:-2], rhs.shape[:-3])
-    r = rhs.shape[-1]
-    b = np.broadcast_to(rhs, lead + (n, m, r)).reshape(lead + (n * m, r))
-    return np.linalg.solve(np.broadcast_to(op, lead + op.shape[-2:]), b).reshape(lead + (n, m, r))

@@ -12,22 +12,62 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ._defaults import HURWITZ_MARGIN, Z_MAX
-from ._validation import check_positive_float, check_positive_int
+from ._validation import check_gain_penalty
 from .activation import sigmoid
+from .coordinates import CoordinateViews, NetworkCoordinates
 from .exceptions import InvalidInputError
+from .h2 import h2_error
 from .objective import prepare_targets, resolve_weights
 
 __all__ = ["MultiTaskObjective", "EIG_COND_LIMIT", "PARAMETER_LIMIT", "CONSISTENCY_TOL",
-           "CHUNK_ENTRIES"]
+           "FAST_RTOL", "ACCURATE_RTOL", "CHUNK_ENTRIES", "terms_consistent", "ModalGroup",
+           "modal_terms", "eig_with_inverse", "fast_doubt", "stiffness"]
+
+_EPS = np.finfo(float).eps
 
 
 #: Eigenvector matrices whose Frobenius condition number ``||V||_F ||V^-1||_F`` exceeds
 #: this fall back to SciPy's Schur-based solvers (Bartels-Stewart), which do not need
 #: diagonalizability.  Errors of the eigenbasis solve grow like ``cond(V)^2 * eps``.
 EIG_COND_LIMIT = 1e5
+
+
+#: A task's eigenbasis value is trusted when its error estimate
+#: ``FAST_ERROR * eps * (h2 + magnitude) * stiffness`` is at most ``FAST_RTOL`` times the
+#: value; otherwise it is recomputed on the accurate path (:func:`mtcontrol.h2.h2_error`).
+#: ``magnitude`` is that of the modal sums whose difference the value is
+#: (:func:`modal_terms`), ``stiffness = ||A||_F / min |Re lambda|`` of the linearization
+#: (an eigenvalue is known to about ``eps ||A||``, which the denominators
+#: ``lam_a + lam_b`` of the slow modes feel).  Measured on 750 points in the far-out
+#: valleys of five open-loop fits (where a neuron is 1e6 times faster than the rest and
+#: the modal sums cancel to six digits; the condition numbers of the eigenbases explain
+#: none of it), the eigenbasis errors stay below ``3.3 eps (h2 + magnitude) stiffness``
+#: at the 99th percentile (13 at the worst); on 259 points around three closed-loop fits
+#: of COMPleib plants below ``8 eps (h2 + magnitude)``.  The optimizer needs about one
+#: correct digit (a trust-region ratio), and reported costs always come from the
+#: accurate path; a tighter test (``FAST_RTOL = 1e-3``, or the worst case) sent up to a
+#: third of the evaluations of a fit there, at 2 ms a task, for the same costs
+#: (``benchmarks/RESULTS.md``).
+FAST_RTOL = 0.1
+FAST_ERROR = 4.0
+
+
+def fast_doubt(magnitude, stiffness):
+    """The error estimate of an eigenbasis value (:data:`FAST_ERROR`)."""
+    return FAST_ERROR * _EPS * magnitude * stiffness
+
+
+def stiffness(A, lam):
+    """``||A||_F / min |Re lam|`` over the last two axes (``lam`` the eigenvalues)."""
+    return np.linalg.norm(A, axis=(-2, -1)) / np.abs(lam.real).min(axis=-1)
+
+
+#: A point whose accurate value is not resolved to this fraction of its terms
+#: (:attr:`mtcontrol.h2.H2Error.error` over ``scale``: the Gramian equations are too
+#: ill-conditioned for float64 even with refinement) counts as infeasible.
+ACCURATE_RTOL = 1e-6
 
 
 #: Parameter vectors with an entry of at least this magnitude count as infeasible.
@@ -50,7 +90,7 @@ CONSISTENCY_TOL = 1e-9
 CHUNK_ENTRIES = 2 ** 17
 
 
-def _eig_with_inverse(A):
+def eig_with_inverse(A):
     """Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``.
 
     ``lam`` and ``V`` are complex; ``V^-1`` is returned as the transpose of the
@@ -121,7 +161,7 @@ def _outer_sum(a, b, out=None):
     return out
 
 
-def _consistent(h2, S12, S22):
+def terms_consistent(h2, S12, S22):
     """Whether ``J = h2 - 2 S12 + S22`` is a trustworthy H2 error.
 
     Exactly, ``S22 = ||Sigma^L||^2 >= 0`` and ``|S12| = |<Sigma^D, Sigma^L>| <=
@@ -136,7 +176,7 @@ def _consistent(h2, S12, S22):
 
 
 @dataclass(frozen=True)
-class _ModalGroup:
+class ModalGroup:
     """Targets of one state size ``n`` in their eigenbases, for a controller of order N.
 
     ``A_i = U diag(mu) U^-1``: ``mu`` (G, n), ``b_i = U^-1 B_i`` (G, n, m) and
@@ -170,7 +210,7 @@ class _ModalGroup:
                    pair_map.reshape(2 * N, 2 * (n + N) * N), shift)
 
 
-class MultiTaskObjective:
+class MultiTaskObjective(CoordinateViews):
     """The weighted multi-task cost in the optimizer's coordinates, for many parameter sets.
 
     A parameter vector ``theta`` stacks ``W`` (N*N, row major), ``B`` (N*m), ``C`` (p*N)
@@ -200,78 +240,39 @@ class MultiTaskObjective:
     ``C P22 - C_i P12 = (c X - c_i X12) V^T``.  Where an eigenvector matrix is
     ill-conditioned (Frobenius condition above ``EIG_COND_LIMIT``) that task falls back
     to the reference solvers of :func:`cost_and_gradient`.  Either way a task whose
-    terms fail the consistency test of :func:`_consistent` makes the cost ``inf``.
+    terms fail the consistency test of :func:`terms_consistent` makes the cost ``inf``.
     """
 
-    def __init__(self, targets, N, *, weights=None, z_max=Z_MAX):
-        N = check_positive_int("N (the controller order)", N)
-        z_max = check_positive_float("z_max", z_max, allow_inf=True)
+    def __init__(self, targets, N, *, weights=None, z_max=Z_MAX, gain_penalty=0.0):
         self.targets = prepare_targets(targets)
-        self.N = int(N)
-        self.M = len(self.targets)
-        self.m = self.targets[0].B.shape[1]
-        self.p = self.targets[0].C.shape[0]
+        self.coordinates = NetworkCoordinates(N, self.targets[0].B.shape[1],
+                                              self.targets[0].C.shape[0], len(self.targets),
+                                              z_max=z_max)
         self.weights = resolve_weights(weights, self.targets)
-        self.z_max = float(z_max)
-        self._zeta_lim = self.z_max * np.arctanh(1 - 1e-12)
-        N, m, p, M = self.N, self.m, self.p, self.M
-        self._sizes = (N * N, N * m, p * N, M * N)
-        self.n_params = sum(self._sizes)
-        self._split = np.cumsum(self._sizes)[:-1]
-        self._groups, self._slow_tasks = self._modal_groups()
+        self.gain_penalty = check_gain_penalty(gain_penalty)
+        self._groups, self._slow_tasks, self._target_cond = self._modal_groups()
         self._h2 = np.array([t.h2_squared for t in self.targets])
-        #: The Hessian's structure, ``(shared, block)``: ``W``, ``B``, ``C`` enter every
-        #: task, each task's ``zeta_i`` only its own term, so the Hessian is an arrow
-        #: (:class:`mtcontrol.optimize.Arrow`).
-        self.arrow = (self.n_params - M * N, N)
 
     def _modal_groups(self):
-        """Targets with well-conditioned eigenbases as :class:`_ModalGroup` s (one per
-        state size), and the indices of the targets that always take the reference path.
+        """Targets with well-conditioned eigenbases as :class:`ModalGroup` s (one per
+        state size), the indices of the targets that always take the accurate path, and
+        the condition number of every target's eigenbasis.
+
+        The eigenbases are those of the targets' balanced realizations (the Gramians'),
+        which are better conditioned and give the same modal quantities.
         """
-        by_size, slow = {}, []
+        by_size, slow, conds = {}, [], []
         for i, t in enumerate(self.targets):
-            mu, U, Uinv, cond = _eig_with_inverse(t.A)
+            A, B, C = t.gramian.A, t.gramian.B, t.gramian.C
+            mu, U, Uinv, cond = eig_with_inverse(A)
+            conds.append(cond)
             if cond < EIG_COND_LIMIT:
-                by_size.setdefault(t.A.shape[0], []).append((i, mu, Uinv @ t.B, t.C @ U))
+                by_size.setdefault(A.shape[0], []).append((i, mu, Uinv @ B, C @ U))
             else:
                 slow.append(i)
-        groups = [_ModalGroup.build(*(np.stack(field) for field in zip(*items)), self.N)
+        groups = [ModalGroup.build(*(np.stack(field) for field in zip(*items)), self.N)
                   for items in by_size.values()]
-        return groups, np.array(slow, dtype=int)
-
-    # -- coordinates -----------------------------------------------------------------
-    def unpack(self, theta):
-        """``theta`` (..., P) -> ``W`` (..., N, N), ``B``, ``C``, ``z`` (..., M, N)."""
-        theta = np.asarray(theta, dtype=float)
-        lead = theta.shape[:-1]
-        s1, s2, s3 = self._split
-        w, b, c, zeta = theta[..., :s1], theta[..., s1:s2], theta[..., s2:s3], theta[..., s3:]
-        N, m, p, M = self.N, self.m, self.p, self.M
-        return (w.reshape(lead + (N, N)), b.reshape(lead + (N, m)),
-                c.reshape(lead + (p, N)), self.z_from_zeta(zeta.reshape(lead + (M, N))))
-
-    def z_from_zeta(self, zeta):
-        """``z = z_max tanh(zeta / z_max)`` (``zeta`` clipped so that ``|z| < z_max``)."""
-        if np.isinf(self.z_max):
-            return np.array(zeta, dtype=float)
-        zeta = np.clip(np.asarray(zeta, dtype=float), -self._zeta_lim, self._zeta_lim)
-        return self.z_max * np.tanh(zeta / self.z_max)
-
-    def zeta_from_z(self, z):
-        """Inverse of :meth:`z_from_zeta`; ``z`` is clipped just inside ``(-z_max, z_max)``."""
-        z = np.asarray(z, dtype=float)
-        if np.isinf(self.z_max):
-            return z.copy()
-        lim = self.z_max * (1 - 1e-12)
-        return self.z_max * np.arctanh(np.clip(z, -lim, lim) / self.z_max)
-
-    def pack(self, W, B, C, z):
-        """Inverse of :meth:`unpack` (``z`` are pre-activations, ``|z| < z_max``)."""
-        W, B, C, z = (np.asarray(a, dtype=float) for a in (W, B, C, z))
-        lead = W.shape[:-2]
-        parts = [W, B, C, self.zeta_from_z(z)]
-        return np.concatenate([a.reshape(lead + (-1,)) for a in parts], axis=-1)
+        return groups, np.array(slow, dtype=int), np.array(conds)
 
     # -- evaluation ------------------------------------------------------------------
     def evaluate(self, thetas, *, return_task_costs=False):
@@ -287,7 +288,7 @@ class MultiTaskObjective:
         -------
         costs : (K,) ndarray
             ``inf`` where some linearization is not Hurwitz, the vector is not finite,
-            or some task's terms are numerically inconsistent (see :func:`_consistent`).
+            or some task's terms are numerically inconsistent (see :func:`terms_consistent`).
         grads : (K, P) ndarray
             Gradient with respect to ``theta``; ``nan`` rows where the cost is ``inf``.
         """
@@ -340,7 +341,7 @@ class MultiTaskObjective:
 
     def _evaluate(self, thetas):
         """:meth:`evaluate_tasks` for a (K, P) batch."""
-        K, N = thetas.shape[0], self.N
+        N = self.N
         # Entries beyond PARAMETER_LIMIT overflow in B B^T and the like: infeasible too.
         finite = np.all(np.abs(thetas) < PARAMETER_LIMIT, axis=1)
         if not finite.all():
@@ -349,126 +350,139 @@ class MultiTaskObjective:
         D = sigmoid(z)
         A_L = D[..., :, None] * W[:, None]                         # (K, M, N, N)
         A_L.reshape(A_L.shape[:-2] + (N * N,))[..., ::N + 1] -= 1.0  # the diagonal
-        lam, V, Vinv, cond = _eig_with_inverse(A_L)
+        lam, V, Vinv, cond = eig_with_inverse(A_L)
         feasible = finite & np.all(lam.real.max(axis=-1) < -HURWITZ_MARGIN, axis=1)
-        slow = cond >= EIG_COND_LIMIT
-        slow[:, self._slow_tasks] = True
-        S12, S22, G, dB, dC = self._all_terms(feasible, lam, V, Vinv, B, C)
-        for k, i in zip(*np.nonzero(slow & feasible[:, None])):
+        S12, S22, G, dB, dC, size = self._all_terms(feasible, lam, V, Vinv, B, C)
+        task = self._h2 - 2.0 * S12 + S22
+        # A task whose value fails the error estimate, or is inconsistent, is recomputed
+        # on the accurate path, never clipped.
+        with np.errstate(all="ignore"):
+            doubt = fast_doubt(self._h2 + size, stiffness(A_L, lam))
+            trusted = (cond < EIG_COND_LIMIT) & terms_consistent(self._h2, S12, S22) & (
+                doubt <= FAST_RTOL * task)
+        trusted[:, self._slow_tasks] = False
+        for k, i in zip(*np.nonzero(~trusted & feasible[:, None])):
             try:
                 with warnings.catch_warnings():
                     # SciPy notes nearly singular equations (trial points at the edge of
-                    # the Hurwitz set); the consistency test below judges the result.
+                    # the Hurwitz set); the accuracy estimate judges the result.
                     warnings.simplefilter("ignore", RuntimeWarning)
-                    S12[k, i], S22[k, i], G[k, i], dB[k, i], dC[k, i] = \
-                        self._reference_terms(i, A_L[k, i], B[k], C[k])
+                    e = h2_error(self.targets[i].gramian, A_L[k, i], B[k], C[k],
+                                 gradient=True)
             except (ValueError, np.linalg.LinAlgError):  # overflow inside the solvers
                 feasible[k] = False
-        feasible &= np.all(_consistent(self._h2, S12, S22), axis=1)
-        task = np.where(feasible[:, None], self._h2 - 2.0 * S12 + S22, np.inf)
+                continue
+            if not (np.isfinite(e.value) and e.error <= ACCURATE_RTOL * max(e.scale, 0.0)
+                    and e.value >= -e.error):
+                feasible[k] = False    # not even the accurate path resolves this point
+                continue
+            # A value within its error of zero is zero: the true error is >= 0.
+            task[k, i] = max(e.value, 0.0)
+            G[k, i], dB[k, i], dC[k, i] = e.gradient
+        task = np.where(feasible[:, None], task, np.inf)
         costs = np.where(feasible, np.where(feasible[:, None], task, 0.0) @ self.weights,
                          np.inf)
         w2 = 2.0 * self.weights
-        grads = np.empty((K, self.n_params))
-        gW, gB, gC, gz = (g.reshape((K,) + shape) for g, shape in zip(
-            np.split(grads, self._split, axis=1), ((N, N), B.shape[1:], C.shape[1:], (self.M, N))))
-        np.einsum("kia,kiab->kab", D * w2[:, None], G, out=gW)
-        np.einsum("kiab,kab->kia", G, W, out=gz)
-        gz *= w2[:, None] * D * (1.0 - D)
-        if not np.isinf(self.z_max):
-            gz *= 1.0 - (z / self.z_max) ** 2
-        np.einsum("kimn,i->kmn", dB, w2, out=gB)
-        np.einsum("kimn,i->kmn", dC, w2, out=gC)
+        gW = np.einsum("kia,kiab->kab", D * w2[:, None], G)
+        gD = w2[:, None] * np.einsum("kiab,kab->kia", G, W)
+        gB = np.einsum("kimn,i->kmn", dB, w2)
+        gC = np.einsum("kimn,i->kmn", dC, w2)
+        if self.gain_penalty:
+            gain, (dW, dBg, dCg) = self.coordinates.gain(W, B, C)
+            costs = costs + self.gain_penalty * gain
+            gW, gB, gC = (gW + self.gain_penalty * dW, gB + self.gain_penalty * dBg,
+                          gC + self.gain_penalty * dCg)
+        grads = self.coordinates.gradient(gW, gB, gC, gD, D, z)
         if not feasible.all():
             grads[~feasible] = np.nan
         return costs, grads, task
 
     def _all_terms(self, feasible, lam, V, Vinv, B, C):
-        """``S12``, ``S22`` (K, M) and ``G``, ``dB``, ``dC`` of every task, by groups.
+        """``S12``, ``S22`` (K, M), ``G``, ``dB``, ``dC`` and the modal magnitudes (K, M)
+        of every task, by groups (:func:`modal_terms`).
 
         Rows that are not feasible are left at zero; so are the tasks of
-        ``_slow_tasks``, which :meth:`evaluate` fills in with the reference solvers.
+        ``_slow_tasks``, which :meth:`evaluate` fills in on the accurate path.
         """
         K, M, N = lam.shape
         rows = np.flatnonzero(feasible)
         with np.errstate(all="ignore"):
             if rows.size == K and len(self._groups) == 1 and self._groups[0].tasks.size == M:
                 # The common case: one group with every task, every row: no copies.
-                return self._group_terms(self._groups[0], lam, V, Vinv, B, C)
-            S12, S22 = np.zeros((K, M)), np.zeros((K, M))
+                return modal_terms(self._groups[0], lam, V, Vinv, B[:, None], C[:, None])
+            S12, S22, size = np.zeros((K, M)), np.zeros((K, M)), np.zeros((K, M))
             G = np.zeros((K, M, N, N))
             dB = np.zeros((K, M) + B.shape[1:])
             dC = np.zeros((K, M) + C.shape[1:])
             for group in self._groups:
                 sel = np.ix_(rows, group.tasks)
-                out = self._group_terms(group, lam[sel], V[sel], Vinv[sel], B[rows], C[rows])
-                for arr, val in zip((S12, S22, G, dB, dC), out):
+                out = modal_terms(group, lam[sel], V[sel], Vinv[sel], B[rows, None],
+                                  C[rows, None])
+                for arr, val in zip((S12, S22, G, dB, dC, size), out):
                     arr[sel] = val
-        return S12, S22, G, dB, dC
+        return S12, S22, G, dB, dC, size
 
-    @staticmethod
-    def _controllability_terms(group, lam, VinvT, B, out=None):
-        """The controllability side of a group's terms in the eigenbases.
 
-        ``lam`` (K, G, N), ``VinvT = V^-T`` (K, G, N, N, C-contiguous), ``B`` (K, N, m).
-        Returns the rows ``rb = [b_i^T, b^T]`` (K, G, m, n + N) with ``b = V^-1 B``, the
-        stacked ``X_all = [X12; X]`` (K, G, n + N, N) of the class docstring (written
-        into ``out`` if given), and ``neg_inv = -1 / ([mu, lam]_a + lam_b)``, same shape.
-        """
-        N, lead = lam.shape[-1], lam.shape[:-1]
-        n, m = group.mu.shape[-1], B.shape[-1]
-        den = (np.ascontiguousarray(lam).view(float) @ group.pair_map).view(complex)
-        den = den.reshape(lead + (n + N, N))
-        den += group.shift
-        neg_inv = np.divide(-1.0, den, out=den)
-        rb = np.empty(lead + (m, n + N), dtype=complex)
-        rb[..., :n] = np.swapaxes(group.b_i, -1, -2)
-        # b^T = B^T V^-T: a real factor times a complex one is one real product with
-        # the complex factor's float view.
-        rb[..., n:] = (np.swapaxes(B, -1, -2)[:, None] @ VinvT.view(float)).view(complex)
-        X_all = _outer_sum(rb, rb[..., n:], out=out)
-        X_all *= neg_inv
-        return rb, X_all, neg_inv
+def modal_controllability_terms(group, lam, VinvT, B, out=None):
+    """The controllability side of a group's terms in the eigenbases.
 
-    @staticmethod
-    def _group_terms(group, lam, V, Vinv, B, C):
-        """Terms of a group of same-size tasks for a batch, in the eigenbases.
+    ``lam`` (K, G, N), ``VinvT = V^-T`` (K, G, N, N, C-contiguous), ``B`` (..., N, m)
+    broadcasting to (K, G, N, m) (one per row, or one per task).
+    Returns the rows ``rb = [b_i^T, b^T]`` (K, G, m, n + N) with ``b = V^-1 B``, the
+    stacked ``X_all = [X12; X]`` (K, G, n + N, N) of the class docstring (written
+    into ``out`` if given), and ``neg_inv = -1 / ([mu, lam]_a + lam_b)``, same shape.
+    """
+    N, lead = lam.shape[-1], lam.shape[:-1]
+    n, m = group.mu.shape[-1], B.shape[-1]
+    den = (np.ascontiguousarray(lam).view(float) @ group.pair_map).view(complex)
+    den = den.reshape(lead + (n + N, N))
+    den += group.shift
+    neg_inv = np.divide(-1.0, den, out=den)
+    rb = np.empty(lead + (m, n + N), dtype=complex)
+    rb[..., :n] = np.swapaxes(group.b_i, -1, -2)
+    # b^T = B^T V^-T: a real factor times a complex one is one real product with
+    # the complex factor's float view.
+    rb[..., n:] = (np.swapaxes(B, -1, -2) @ VinvT.view(float)).view(complex)
+    X_all = _outer_sum(rb, rb[..., n:], out=out)
+    X_all *= neg_inv
+    return rb, X_all, neg_inv
 
-        ``lam`` (K, G, N), ``V``, ``Vinv`` (K, G, N, N), ``B`` (K, N, m), ``C`` (K, p, N).
-        Returns ``S12 = tr(C_i P12 C^T)``, ``S22 = tr(C P22 C^T)`` (K, G) and ``G``,
-        ``dB = Q12^T B_i + Q22 B``, ``dC = C P22 - C_i P12`` (see the class docstring).
-        """
-        N, lead = lam.shape[-1], lam.shape[:-1]
-        n, m, p = group.mu.shape[-1], B.shape[-1], C.shape[-2]
-        # right = [[X12, b_i], [X, b]], left = [[Y12^T, Y], [-c_i, c]]: their product is
-        # [[Ghat, dBhat], [dChat, *]] (class docstring).
-        # V^-T is C-contiguous as _eig_with_inverse returns it (a copy only for subsets).
-        VinvT = np.ascontiguousarray(np.swapaxes(Vinv, -1, -2))
-        right = np.empty(lead + (n + N, N + m), dtype=complex)
-        rb, X_all, neg_inv = MultiTaskObjective._controllability_terms(
-            group, lam, VinvT, B, out=right[..., :N])
-        right[..., N:] = np.swapaxes(rb, -1, -2)
-        left = np.empty(lead + (N + p, n + N), dtype=complex)
-        rc = left[..., N:, :]
-        rc[..., :n] = -group.c_i
-        rc[..., n:] = (C[:, None] @ np.ascontiguousarray(V).view(float)).view(complex)
-        Y_raw = _outer_sum(rc, rc[..., n:])                       # [-c_i^T c; c^T c]
-        # [Y12; Y] = Y_raw * neg_inv, and Y is symmetric: the top rows of left.
-        np.multiply(Y_raw, neg_inv, out=np.swapaxes(left[..., :N, :], -1, -2))
-        t = np.einsum("...ab,...ab->...a", X_all, Y_raw).real
-        S12, S22 = -t[..., :n].sum(axis=-1), t[..., n:].sum(axis=-1)
-        prod = _times(left, right)
-        # G and dB share the left factor V^-T, G and dC the right factor V^T.
-        prod[..., :N, :] = _times(VinvT, prod[..., :N, :])
-        GdC = prod[..., :N].view(float) @ _real_part_right(np.swapaxes(V, -1, -2))
-        return S12, S22, GdC[..., :N, :], prod[..., :N, N:].real, GdC[..., N:, :]
+def modal_terms(group, lam, V, Vinv, B, C):
+    """Terms of a group of same-size tasks for a batch, in the eigenbases.
 
-    def _reference_terms(self, i, A_L, B, C):
-        """One task's terms with SciPy's Schur-based solvers (the fallback)."""
-        t = self.targets[i]
-        P12 = scipy.linalg.solve_sylvester(t.A, A_L.T, -t.B @ B.T)
-        Q12 = scipy.linalg.solve_sylvester(t.A.T, A_L, t.C.T @ C)
-        P22 = scipy.linalg.solve_continuous_lyapunov(A_L, -B @ B.T)
-        Q22 = scipy.linalg.solve_continuous_lyapunov(A_L.T, -C.T @ C)
-        return (np.sum((t.C @ P12) * C), np.sum((C @ P22) * C), Q12.T @ P12 + Q22 @ P22,
-                Q12.T @ t.B + Q22 @ B, C @ P22 - t.C @ P12)
+    ``lam`` (K, G, N), ``V``, ``Vinv`` (K, G, N, N), ``B`` (..., N, m) and ``C``
+    (..., p, N) broadcasting to (K, G, N, m) and (K, G, p, N).
+    Returns ``S12 = tr(C_i P12 C^T)``, ``S22 = tr(C P22 C^T)`` (K, G), ``G``,
+    ``dB = Q12^T B_i + Q22 B``, ``dC = C P22 - C_i P12`` (see the class docstring) and
+    the magnitude of the modal sums ``2 sum |X12 * c_i^T c| + sum |X * c^T c|`` (K, G),
+    the scale of the error estimate of :data:`FAST_ERROR`.
+    """
+    N, lead = lam.shape[-1], lam.shape[:-1]
+    n, m, p = group.mu.shape[-1], B.shape[-1], C.shape[-2]
+    # right = [[X12, b_i], [X, b]], left = [[Y12^T, Y], [-c_i, c]]: their product is
+    # [[Ghat, dBhat], [dChat, *]] (class docstring).
+    # V^-T is C-contiguous as eig_with_inverse returns it (a copy only for subsets).
+    VinvT = np.ascontiguousarray(np.swapaxes(Vinv, -1, -2))
+    right = np.empty(lead + (n + N, N + m), dtype=complex)
+    rb, X_all, neg_inv = modal_controllability_terms(
+        group, lam, VinvT, B, out=right[..., :N])
+    right[..., N:] = np.swapaxes(rb, -1, -2)
+    left = np.empty(lead + (N + p, n + N), dtype=complex)
+    rc = left[..., N:, :]
+    rc[..., :n] = -group.c_i
+    rc[..., n:] = (C @ np.ascontiguousarray(V).view(float)).view(complex)
+    Y_raw = _outer_sum(rc, rc[..., n:])                       # [-c_i^T c; c^T c]
+    # [Y12; Y] = Y_raw * neg_inv, and Y is symmetric: the top rows of left.
+    np.multiply(Y_raw, neg_inv, out=np.swapaxes(left[..., :N, :], -1, -2))
+    terms = X_all * Y_raw
+    t = terms.real.sum(axis=-1)
+    S12, S22 = -t[..., :n].sum(axis=-1), t[..., n:].sum(axis=-1)
+    # The size of the modal sums: far-out minima (a neuron 1e6 times faster than the
+    # rest) make their terms cancel to many digits, which ``|S12|`` and ``|S22|`` hide.
+    size = np.abs(terms)
+    magnitude = 2.0 * size[..., :n, :].sum(axis=(-2, -1)) + size[..., n:, :].sum(axis=(-2, -1))
+    prod = _times(left, right)
+    # G and dB share the left factor V^-T, G and dC the right factor V^T.
+    prod[..., :N, :] = _times(VinvT, prod[..., :N, :])
+    GdC = prod[..., :N].view(float) @ _real_part_right(np.swapaxes(V, -1, -2))
+    return S12, S22, GdC[..., :N, :], prod[..., :N, N:].real, GdC[..., N:, :], magnitude

@@ -22,8 +22,13 @@ and ``J_i = tr(C_i P11 C_i^T) - 2 tr(C_i P12 C^T) + tr(C P22 C^T)``.  Theorem 2,
     dJ/dC        = 2 sum_i w_i (C P22 - C_i P12)
     dJ/d(D_i)_hh = 2 w_i (G_i W^T)_hh
 
-This module is the reference implementation, one task at a time with SciPy's solvers;
-it is what every faster evaluation in the package is tested against.
+This module is the reference implementation, one task at a time
+(:func:`mtcontrol.h2.h2_error`: each realization balanced by a power-of-2 diagonal
+similarity, every Gramian block refined with double-double residuals, the traces and
+their difference formed in double-double), accurate to about 1e-14 relative on any
+realization of the network, and invariant under its diagonal rescalings; it is what
+every faster evaluation in the package is tested against, and what every reported
+cost is.
 """
 
 from __future__ import annotations
@@ -32,10 +37,10 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ._defaults import HURWITZ_MARGIN
 from .exceptions import InvalidInputError, NotHurwitzError
+from .h2 import Gramian, gramian, h2_error
 from .targets import as_targets
 
 __all__ = [
@@ -53,30 +58,29 @@ __all__ = [
 
 @dataclass(frozen=True)
 class PreparedTarget:
-    """A target with the Gramian blocks that do not depend on the controller.
+    """A target with what does not depend on the controller.
 
-    ``P11`` and ``Q11`` are the target's controllability and observability Gramians and
-    ``h2_squared = tr(C P11 C^T)`` its squared H2 norm.
+    ``A``, ``B``, ``C`` are the target as given; ``gramian`` holds its balanced
+    realization and refined controllability Gramian (:func:`mtcontrol.h2.gramian`),
+    ``h2_squared`` its squared H2 norm.
     """
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
-    P11: np.ndarray
-    Q11: np.ndarray
-    h2_squared: float
+    gramian: Gramian
+
+    @property
+    def h2_squared(self) -> float:
+        """``||Sigma^D||_H2^2``."""
+        return self.gramian.h2
 
 
 def prepare_targets(targets) -> list[PreparedTarget]:
-    """Validate targets (:func:`mtcontrol.targets.as_targets`) and precompute P11, Q11."""
+    """Validate targets (:func:`mtcontrol.targets.as_targets`) and compute their Gramians."""
     if targets and all(isinstance(t, PreparedTarget) for t in targets):
         return list(targets)
-    out = []
-    for A, B, C in as_targets(targets):
-        P11 = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-        Q11 = scipy.linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
-        out.append(PreparedTarget(A, B, C, P11, Q11, float(np.trace(C @ P11 @ C.T))))
-    return out
+    return [PreparedTarget(A, B, C, gramian(A, B, C)) for A, B, C in as_targets(targets)]
 
 
 def resolve_weights(weights, targets) -> np.ndarray:
@@ -134,16 +138,9 @@ def check_parameters(W, B, C, D, targets):
 
 
 def _task_terms(t: PreparedTarget, A_L, B, C):
-    """H2 error of one task and the blocks that Theorem 2 needs."""
-    P12 = scipy.linalg.solve_sylvester(t.A, A_L.T, -t.B @ B.T)
-    Q12 = scipy.linalg.solve_sylvester(t.A.T, A_L, t.C.T @ C)
-    P22 = scipy.linalg.solve_continuous_lyapunov(A_L, -B @ B.T)
-    Q22 = scipy.linalg.solve_continuous_lyapunov(A_L.T, -C.T @ C)
-    J = t.h2_squared - 2.0 * np.sum((t.C @ P12) * C) + np.sum((C @ P22) * C)
-    G = Q12.T @ P12 + Q22 @ P22
-    dB = Q12.T @ t.B + Q22 @ B
-    dC = C @ P22 - t.C @ P12
-    return J, G, dB, dC
+    """H2 error of one task, its error estimate and the blocks that Theorem 2 needs."""
+    e = h2_error(t.gramian, A_L, B, C, gradient=True)
+    return e.value, e.error, *e.gradient
 
 
 def _linearizations(W, D):
@@ -172,11 +169,17 @@ class CostEvaluation:
         ``"W"`` (N, N), ``"B"`` (N, m), ``"C"`` (p, N), ``"D"`` (M, N) (Theorem 2).
     task_costs : (M,) ndarray
         The unweighted per-task H2 errors.
+    task_accuracy : (M,) ndarray
+        An estimate of the absolute error of each of ``task_costs``
+        (:attr:`mtcontrol.h2.H2Error.error`): it grows with the conditioning of the
+        task's Gramian equations and with the size of the terms the error is the
+        difference of.
     """
 
     cost: float
     gradient: dict
     task_costs: np.ndarray
+    task_accuracy: np.ndarray
 
 
 def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
@@ -209,18 +212,19 @@ def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
     w = resolve_weights(weights, targets)
     A_L = _linearizations(W, D)
     costs = np.empty(len(targets))
+    accuracy = np.empty(len(targets))
     gW = np.zeros_like(W)
     gB = np.zeros_like(B)
     gC = np.zeros_like(C)
     gD = np.zeros_like(D)
     for i, t in enumerate(targets):
-        J_i, G, dB, dC = _task_terms(t, A_L[i], B, C)
-        costs[i] = J_i
+        costs[i], accuracy[i], G, dB, dC = _task_terms(t, A_L[i], B, C)
         gW += 2.0 * w[i] * D[i][:, None] * G
         gB += 2.0 * w[i] * dB
         gC += 2.0 * w[i] * dC
         gD[i] = 2.0 * w[i] * np.einsum("hl,hl->h", G, W)
-    return CostEvaluation(float(w @ costs), {"W": gW, "B": gB, "C": gC, "D": gD}, costs)
+    return CostEvaluation(float(w @ costs), {"W": gW, "B": gB, "C": gC, "D": gD}, costs,
+                          accuracy)
 
 
 def cost_and_gradient(W, B, C, D, targets, *, weights=None,

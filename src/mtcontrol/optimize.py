@@ -180,7 +180,7 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
 
 def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
                        gtol=1e-10, ftol=1e-12, patience=100, prune=(), scaled=True,
-                       arrow=None, solver="auto", callback=None):
+                       arrow=None, solver="auto", normalize=None, callback=None):
     """Trust-region quasi-Newton (SR1) method for a batch of starts in lock step.
 
     The model Hessian of each run starts as a finite-difference Hessian
@@ -240,6 +240,12 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         ``"auto"`` (:func:`choose_solver`): dense below 128 parameters, else the one of
         least estimated work (:func:`solver_work`; ``"arrow"`` and ``"cg"`` need
         ``arrow``).
+    normalize : callable, optional
+        ``normalize(X) -> X'`` maps points to points of equal cost (a symmetry of the
+        problem; for a fit, the network's balanced gauge).  The starts are normalized,
+        and every run again just before each refresh of its model, so that a flat
+        direction of the problem cannot carry a run off (the model is rebuilt there
+        anyway).
     callback : callable, optional
         ``callback(iteration, costs)`` after each iteration.
 
@@ -248,6 +254,8 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     BatchResult
     """
     x = np.array(x0, dtype=float)
+    if normalize is not None:
+        x = np.asarray(normalize(x), dtype=float)
     K, P = x.shape
     prune = dict(prune)
     if arrow is not None and not isinstance(arrow, Arrow):
@@ -307,6 +315,8 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
         due = idx[((since_hessian[idx] >= hessian_every) if hessian_every else False)
                   | model.full[idx]]
         if due.size:
+            if normalize is not None:
+                _normalize_runs(objective, normalize, due, x, f, g)
             model.refresh(objective, due, x[due], g[due])
             since_hessian[due] = 0
         gnorm = np.linalg.norm(g, axis=1)
@@ -319,10 +329,21 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
             keep = running[np.argsort(f[running], kind="stable")[:prune[it]]]
             active[:] = False
             active[keep] = True
-        history.append(float(np.min(f)))
+        # (The best cost so far: a normalized run's cost may move by rounding.)
+        history.append(min(history[-1], float(np.min(f))))
         if callback is not None:
             callback(it, f)
     return BatchResult(x, f, nit, converged, history)
+
+
+def _normalize_runs(objective, normalize, rows, x, f, g):
+    """Move the runs ``rows`` to their normalized points, in place, where those are
+    feasible (their cost equals the old one up to rounding; the gradient changes)."""
+    xn = np.asarray(normalize(x[rows]), dtype=float)
+    fn, gn = objective.evaluate(xn)
+    ok = np.isfinite(fn) & np.all(np.isfinite(gn), axis=1)
+    keep = rows[ok]
+    x[keep], f[keep], g[keep] = xn[ok], fn[ok], gn[ok]
 
 
 def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-13,
@@ -409,3 +430,8 @@ class SinhCoordinates:
         costs, grads = self.objective.evaluate(self.to_theta(u))
         with np.errstate(over="ignore", invalid="ignore"):
             return costs, grads * np.cosh(u)
+
+    def normalize(self, u):
+        """The problem's ``normalize`` (see :func:`batch_trust_region`) in these
+        coordinates."""
+        return self.from_theta(self.objective.normalize(self.to_theta(u)))

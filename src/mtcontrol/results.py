@@ -27,6 +27,7 @@ from ._serialize import atomic_write_text, dumps, jsonable, read_json
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
+from .objective import evaluate_cost
 from .targets import Target, to_statespace
 
 __all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_MESSAGES"]
@@ -269,13 +270,13 @@ class FitResult(TaskViews, _Persistent):
         -------
         FitResult
         """
-        _, _, task = objective.evaluate_tasks(theta)
-        # Rounding can leave an H2 error a few ulps below zero (-3e-12 for a target the
-        # controller matches): reported errors are clipped at 0, and the cost is the
-        # weighted sum of the clipped errors.
-        task = np.maximum(task, 0.0)
-        cost = float(objective.weights @ task)
         W, B, C, z = objective.unpack(theta)
+        # Reported costs come from the accurate path (mtcontrol.h2.h2_error), never from
+        # the optimizer's fast one; there an error is negative only within its error
+        # estimate of zero (a target the controller matches exactly), and is 0.
+        ev = evaluate_cost(W, B, C, sigmoid(z), objective.targets, weights=objective.weights)
+        task = np.maximum(ev.task_costs, 0.0)
+        cost = float(objective.weights @ task)
         status = 0 if converged else 1
         message = STATUS_MESSAGES[status]
         if not converged:

@@ -15,12 +15,21 @@ from .activation import logit
 from .bounds import upper_bound
 from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
-from .optimize import ARROW_MIN_PARAMS, EARLY_HALVING_CUTS, HALVING_CUTS
+from .optimize import (
+    ARROW_MIN_PARAMS,
+    EARLY_HALVING_CUTS,
+    HALVING_CUTS,
+    SinhCoordinates,
+    batch_trust_region,
+    halving_schedule,
+)
 from .results import FitResult
 from .targets import Target
 
-__all__ = ["random_starts", "structured_starts", "initial_point", "BUDGETS", "default_budget",
-           "budget_table", "halving_cuts", "SURVIVORS", "HESSIAN_EVERY", "run_settings"]
+__all__ = ["random_starts", "structured_starts", "multistart_starts", "initial_point",
+           "BUDGETS", "default_budget", "budget_table", "halving_cuts", "SURVIVORS",
+           "HESSIAN_EVERY", "run_settings", "run_multistart", "CLOSED_LOOP_BUDGETS",
+           "closed_loop_budget"]
 
 
 def random_starts(objective: MultiTaskObjective, count: int, rng: np.random.Generator,
@@ -66,6 +75,16 @@ def structured_starts(objective: MultiTaskObjective) -> np.ndarray:
     x = objective.pack(c.W, c.B, c.C, np.clip(c.pre_activation, -0.9 * objective.z_max,
                                                0.9 * objective.z_max))[None]
     return x[np.isfinite(objective.evaluate(x)[0])]
+
+
+def multistart_starts(objective, restarts: int, rng: np.random.Generator) -> np.ndarray:
+    """The starts of the ``"multistart"`` method, shape (restarts, P): the Theorem 3
+    construction (:func:`structured_starts`) and random starts with self-inhibited
+    neurons and spread gains, which reach the deep minima far more often than small
+    random ones (``benchmarks/RESULTS.md``)."""
+    return np.vstack([structured_starts(objective),
+                      random_starts(objective, restarts, rng, self_inhibition=(0.5, 50.0),
+                                    z_scale=3.0)])[:restarts]
 
 
 def initial_point(objective: MultiTaskObjective, init) -> np.ndarray:
@@ -199,3 +218,51 @@ def run_settings(P: int) -> tuple[int, int]:
     (:data:`SURVIVORS`, :data:`HESSIAN_EVERY`)."""
     large = P >= ARROW_MIN_PARAMS
     return SURVIVORS[large], HESSIAN_EVERY[large]
+
+
+def run_multistart(objective, x0, maxiter: int, *, callback=None):
+    """Run starts ``x0`` (K, P) by the ``"multistart"`` method: one batched trust-region
+    SR1 run in the coordinates ``arcsinh(theta)``, pruned by successive halving
+    (:func:`halving_cuts`, :func:`run_settings`).
+
+    The network's gauge is not held during the run: in these coordinates the runs that
+    moved to the balanced gauge at every model refresh ended higher on three of four
+    measured sets (up to 40 times; ``benchmarks/RESULTS.md``), so only the result is
+    balanced (by the callers).
+
+    Returns
+    -------
+    run : BatchResult
+        Of the coordinates ``arcsinh(theta)``.
+    x : (K, P) ndarray
+        Every run's final point in ``theta`` (a pruned run's where it was pruned).
+    schedule : list of (int, int)
+        The successive-halving schedule.
+    """
+    survivors, hessian_every = run_settings(objective.n_params)
+    schedule = halving_schedule(len(x0), maxiter, halving_cuts(len(x0), objective.N),
+                                survivors)
+    view = SinhCoordinates(objective)
+    run = batch_trust_region(view, view.from_theta(x0), maxiter=maxiter,
+                             hessian_every=hessian_every, prune=schedule, scaled=False,
+                             arrow=objective.arrow, callback=callback)
+    return run, view.to_theta(run.x), schedule
+
+
+#: The default budget of :func:`mtcontrol.fit_closed_loop`: rows ``(P_max, restarts,
+#: open_loop_maxiter, maxiter)`` (``P`` the parameters; the first row with ``P <= P_max``
+#: applies, ``None``: no limit): the open-loop stage's starts and iterations and the
+#: closed-loop refinement's iterations, measured in ``benchmarks/closed_loop_quality.py``.
+CLOSED_LOOP_BUDGETS = (
+    (None, 16, 400, 600),
+)
+
+
+def closed_loop_budget(M: int, N: int) -> tuple[int, int, int]:
+    """Default ``(restarts, open_loop_maxiter, maxiter)`` of :func:`mtcontrol.fit_closed_loop`
+    for ``M`` tasks and order ``N`` (:data:`CLOSED_LOOP_BUDGETS`)."""
+    P = N * N + 2 * N + M * N
+    for p_max, restarts, open_loop_maxiter, maxiter in CLOSED_LOOP_BUDGETS:
+        if p_max is None or P <= p_max:
+            return restarts, open_loop_maxiter, maxiter
+    raise AssertionError("the last row of CLOSED_LOOP_BUDGETS has no limit")  # pragma: no cover

@@ -19,7 +19,7 @@ import scipy.signal
 
 from ._defaults import HURWITZ_MARGIN
 from .exceptions import InvalidInputError
-from .lti import h2_squared
+from .h2 import h2_squared
 
 __all__ = [
     "Target",

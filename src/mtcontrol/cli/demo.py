@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from .._validation import check_positive_float, check_positive_int
+from .._defaults import GAIN_PENALTY
+from .._validation import check_gain_penalty, check_positive_float, check_positive_int
 from ..demo import run_demo
 from ..exceptions import InvalidInputError
 from ..realization import DEFAULT_OUTPUT
@@ -27,12 +28,15 @@ def register(sub) -> None:
     p.add_argument("--order", "-N", type=int, default=3, metavar="N",
                    help="controller order (the paper uses 3)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fits' random starts")
-    p.add_argument("--restarts", type=int, default=16,
-                   help="random starts per fit (16: with 8, 2 of 5 seeds gave up one loop)")
-    p.add_argument("--maxiter", type=int, default=1500,
-                   help="BFGS iterations of the closed-loop fit")
+    p.add_argument("--restarts", type=int, default=argparse.SUPPRESS,
+                   help="starts of each fit (default: the fits' budgets)")
+    p.add_argument("--maxiter", type=int, default=argparse.SUPPRESS,
+                   help="iterations of the closed-loop refinement (default: its budget)")
     p.add_argument("--z-max", type=float, default=5.0,
                    help="bound on the pre-activations |z| for both fits")
+    p.add_argument("--gain-penalty", type=float, default=GAIN_PENALTY, metavar="LAMBDA",
+                   help="conditioning weight of the closed-loop fit: LAMBDA times the "
+                        "network's balanced size (0: none)")
     p.add_argument("--delta", type=float, default=1e-2,
                    help="pre-activation excursion of the first impulse the linear-range "
                         "search tries")
@@ -52,14 +56,18 @@ def register(sub) -> None:
 def run(args) -> int:
     output_dir(args.out, "--out")
     for name in ("order", "restarts", "maxiter"):
-        check_positive_int(f"--{name}", getattr(args, name))
+        if hasattr(args, name):
+            check_positive_int(f"--{name}", getattr(args, name))
+    check_gain_penalty(args.gain_penalty, "--gain-penalty")
     for name in ("z_max", "delta", "horizon", "output"):
         check_positive_float(f"--{name.replace('_', '-')}", getattr(args, name))
     if args.dynamic_range_slack is not None and not args.dynamic_range_slack >= 0:
         raise InvalidInputError("--dynamic-range-slack must be a number >= 0, got "
                                 f"{args.dynamic_range_slack!r}")
-    summary = run_demo(args.out, order=args.order, seed=args.seed, restarts=args.restarts,
-                       maxiter=args.maxiter, z_max=args.z_max, delta=args.delta,
+    summary = run_demo(args.out, order=args.order, seed=args.seed,
+                       restarts=getattr(args, "restarts", None),
+                       maxiter=getattr(args, "maxiter", None), z_max=args.z_max,
+                       gain_penalty=args.gain_penalty, delta=args.delta,
                        horizon=args.horizon, progress=args.progress,
                        output=args.output, dynamic_range_slack=args.dynamic_range_slack)
     print(report(summary))
