@@ -22,6 +22,7 @@ import mtcontrol
 from mtcontrol import h2 as lti
 from mtcontrol._dd import Accumulator, two_prod, two_sum
 from mtcontrol.closed_loop_objective import ClosedLoopObjective
+from mtcontrol.coordinates import NetworkCoordinates
 from mtcontrol.multitask_objective import FAST_RTOL, MultiTaskObjective
 from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
 
@@ -136,25 +137,29 @@ def test_balancing_moves_with_any_power_of_2_gauge(seed, shift):
     g = np.array(shift)
     A2, B2, C2 = lti.scale_realization(A, B, C, g)
     np.testing.assert_array_equal(lti.balancing_exponents(A2, B2, C2), e - g)
-    size, _ = lti.balanced_size(A, B, C)
-    assert lti.balanced_size(A2, B2, C2)[0] == pytest.approx(size, rel=1e-12)
-    assert size <= np.sum(A * A) + np.sum(B * B) + np.sum(C * C) * (1 + 1e-12)
+    # The balanced realization is the same from every gauge, and larger than none by
+    # more than the rounding of its exponents allows (a factor 2^2 per entry).
+    np.testing.assert_array_equal(lti.scale_realization(A2, B2, C2, e - g)[0],
+                                  lti.scale_realization(A, B, C, e)[0])
+    size = sum(np.sum(X * X) for X in lti.scale_realization(A, B, C, e))
+    assert size <= 4 * sum(np.sum(X * X) for X in (A2, B2, C2))
 
 
-def test_balanced_size_gradient_matches_finite_differences():
+def test_the_conditioning_term_holds_the_gauge():
+    # Along the gauge orbit the term pulls a badly scaled network back toward the
+    # balanced realization, so a fit that minimizes it cannot drift along the orbit.
     rng = np.random.default_rng(7)
-    A, B, C = rng.standard_normal((3, 3)), rng.standard_normal((3, 1)), rng.standard_normal(
+    W, B, C = rng.standard_normal((3, 3)), rng.standard_normal((3, 1)), rng.standard_normal(
         (2, 3))
-    _, grads = lti.balanced_size(A, B, C)
-    for k, X in enumerate((A, B, C)):
-        for idx in np.ndindex(X.shape):
-            E = np.zeros_like(X)
-            E[idx] = 1e-6
-            plus = [A, B, C]
-            minus = [A, B, C]
-            plus[k], minus[k] = X + E, X - E
-            fd = (lti.balanced_size(*plus)[0] - lti.balanced_size(*minus)[0]) / 2e-6
-            assert fd == pytest.approx(grads[k][idx], rel=1e-6, abs=1e-8)
+    W, B, C = lti.scale_realization(W, B, C, np.array([-12, 0, 15]))
+    coords = NetworkCoordinates(3, 1, 2, 1)
+    value, (dW, dB, dC) = coords.gain(W, B, C)
+    balanced, _ = coords.gain(*lti.scale_realization(W, B, C, lti.balancing_exponents(W, B, C)))
+    assert balanced < 1e-6 * value
+    # d/dt_k of the term along S = diag(e^t): the pull on each neuron's scale.
+    pull = [np.sum(dW[:, k] * W[:, k]) - np.sum(dW[k] * W[k]) - np.sum(dB[k] * B[k])
+            + np.sum(dC[:, k] * C[:, k]) for k in range(3)]
+    assert pull[0] < 0 < pull[2]   # the shrunk neuron grows, the inflated one shrinks
 
 
 # -- double-double ---------------------------------------------------------------------

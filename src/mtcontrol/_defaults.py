@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-__all__ = ["Z_MAX", "HURWITZ_MARGIN", "GAIN_PENALTY", "BLOWUP", "SIM_RTOL", "SIM_ATOL",
-           "STIFF_METHOD"]
+__all__ = ["Z_MAX", "HURWITZ_MARGIN", "SEARCH_GAIN_PENALTY", "BLOWUP", "SIM_RTOL",
+           "SIM_ATOL", "STIFF_METHOD"]
 
 #: Bound on the pre-activations, ``|z_i| < Z_MAX``.  Larger ``z`` saturates ``D`` into
 #: 0/1 masks and makes ``x_eq = softplus(z)`` and the command offset ``C x_eq`` huge;
 #: 20 keeps ``D`` within 2e-9 of the ends of the open interval (0, 1).
 Z_MAX = 20.0
 
-#: Weight of the conditioning term of the closed-loop fit (the network's balanced size,
-#: :meth:`mtcontrol.coordinates.NetworkCoordinates.gain`), chosen by measurement over
-#: seeds and plant sets (``benchmarks/closed_loop_quality.py``).
-GAIN_PENALTY = 1e-5
+#: Weight of the conditioning term (the network's balanced size,
+#: :meth:`mtcontrol.coordinates.NetworkCoordinates.gain`) with which the closed-loop
+#: fit searches, before relaxing it to the requested ``gain_penalty``; chosen by
+#: measurement over seeds and plant sets (``benchmarks/closed_loop_quality.py``).
+SEARCH_GAIN_PENALTY = 1e-5
 
 #: A matrix whose spectral abscissa is above ``-HURWITZ_MARGIN`` counts as unstable.
 HURWITZ_MARGIN = 1e-9

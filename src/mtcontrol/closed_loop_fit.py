@@ -18,24 +18,29 @@ The search (measured in ``benchmarks/closed_loop_quality.py``):
    (:func:`_stabilize`);
 3. the stabilized starts refined together by the batched trust region with successive
    halving (:func:`~mtcontrol.optimize.batch_trust_region`);
-4. the survivors' costs recomputed on the accurate path
-   (:func:`mtcontrol.h2.h2_error`), and the best verified one kept.
+4. the best few polished while the conditioning weight is relaxed to the requested
+   ``gain_penalty`` (:func:`_polish`, :func:`penalty_schedule`);
+5. their loop errors recomputed on the accurate path (:func:`mtcontrol.h2.h2_error`),
+   and the best verified one kept.
 
-Every stage holds the network in its balanced gauge and, with ``gain_penalty``, bounds
-its size: measured on the Fig. 2 plants, both the loop errors and their spread over
-seeds fall by an order of magnitude (``benchmarks/RESULTS.md``).
+Every stage holds the network in its balanced gauge, and stages 1-3 bound its size
+(``search_gain_penalty``): the penalty keeps the search out of the far-out valleys of
+huge fast neurons, where each start ends in a different basin; measured on the Fig. 2
+plants, the loop errors and their spread over seeds fall by an order of magnitude, and
+the network is 50 times smaller (``benchmarks/RESULTS.md``).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ._defaults import GAIN_PENALTY, Z_MAX
+from ._defaults import SEARCH_GAIN_PENALTY, Z_MAX
 from ._progress import progress_callback
-from ._validation import check_positive_int, check_seed
+from ._validation import check_gain_penalty, check_positive_int, check_seed
 from .activation import sigmoid
 from .closed_loop_objective import ClosedLoopObjective
 from .controller import NeuralController
@@ -48,9 +53,16 @@ from .starts import closed_loop_budget, initial_point, multistart_starts, run_mu
 
 __all__ = ["fit_closed_loop", "closed_loop_info"]
 
-#: How many refined runs have their cost recomputed on the accurate path before one is
-#: chosen (the fast path's ranking is trusted beyond that).
+#: How many refined runs are polished and have their cost recomputed on the accurate
+#: path before one is chosen (the fast path's ranking is trusted beyond that).
 VERIFIED = 4
+
+#: The polishing continuation: the conditioning weight falls by this factor a stage,
+#: to ``POLISH_FLOOR`` times the search's, then to the requested ``gain_penalty``; each
+#: stage runs the trust region for ``POLISH_ITER`` iterations.
+POLISH_FACTOR = 10 ** 0.5
+POLISH_FLOOR = 1e-2
+POLISH_ITER = 600
 
 
 def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, callback):
@@ -105,28 +117,51 @@ def _refine(objective, X, maxiter, callback):
     return run, schedule
 
 
-def _verified_choice(objective, run, slack):
-    """The refined run to keep: of the :data:`VERIFIED` runs with the lowest objective
-    (fast path), the one whose weighted loop errors, recomputed on the accurate path,
-    are lowest (with ``slack``, see :func:`_select_dynamic_range`).
+def penalty_schedule(search, final):
+    """The conditioning weights of the polishing stages, from ``search`` down to
+    ``final`` (:data:`POLISH_FACTOR`, :data:`POLISH_FLOOR`)."""
+    weights = []
+    w = search / POLISH_FACTOR
+    while w > max(final, POLISH_FLOOR * search) * (1 + 1e-9):
+        weights.append(w)
+        w /= POLISH_FACTOR
+    return weights + [final]
+
+
+def _polish(objective, X, schedule, callback):
+    """The candidates ``X`` refined stage by stage with the conditioning weight relaxed
+    along ``schedule``: the search's weight finds a well-conditioned basin, relaxing it
+    fits the loops better within that basin (measured: the demo's loop errors fall
+    fourfold while ``||W||`` grows by half)."""
+    for weight in schedule:
+        stage = objective.with_gain_penalty(weight)
+        run = batch_trust_region(stage, X, maxiter=POLISH_ITER, hessian_every=50,
+                                 scaled=True, arrow=stage.arrow, normalize=stage.normalize,
+                                 callback=callback)
+        X = run.x
+    return run
+
+
+def _verified_choice(objective, X, slack):
+    """The candidate to keep: the one whose weighted loop errors, recomputed on the
+    accurate path, are lowest (with ``slack``, see :func:`_select_dynamic_range`).
 
     Returns the index, the verified costs ``{index: cost}`` and the selection record.
     """
-    finite = np.flatnonzero(np.isfinite(run.cost))
-    order = finite[np.argsort(run.cost[finite], kind="stable")][:VERIFIED]
-    verified = {int(k): objective.accurate_cost(run.x[k]) for k in order}
+    verified = {k: objective.accurate_cost(x) for k, x in enumerate(X)}
     ok = {k: c for k, c in verified.items() if np.isfinite(c)}
     if not ok:
         return None, verified, None
     if slack is not None:
-        best, record = _select_dynamic_range(objective, run.x, ok, slack)
+        best, record = _select_dynamic_range(objective, X, ok, slack)
         return best, verified, record
     return min(ok, key=ok.get), verified, None
 
 
 def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
-                    weights="relative", z_max=Z_MAX, gain_penalty=GAIN_PENALTY, init=None,
-                    progress=False, stage_iter=30, max_stages=12, open_loop_maxiter=None,
+                    weights="relative", z_max=Z_MAX, gain_penalty=0.0,
+                    search_gain_penalty=SEARCH_GAIN_PENALTY, init=None, progress=False,
+                    stage_iter=30, max_stages=12, open_loop_maxiter=None,
                     dynamic_range_slack=None) -> FitResult:
     """Fit the neural controller so that its closed loops match the desired closed loops.
 
@@ -159,10 +194,15 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
     z_max : float
         Bound on the pre-activations ``|z_i|``.
     gain_penalty : float
-        Weight of the conditioning term: the network's size that no diagonal rescaling
-        can shrink (:meth:`~mtcontrol.coordinates.NetworkCoordinates.gain`), added to
-        every stage's objective (0: none).  The default was chosen by measurement
-        (``benchmarks/closed_loop_quality.py``).
+        Weight of the conditioning term in the objective of the result: the network's
+        size that no diagonal rescaling can shrink
+        (:meth:`~mtcontrol.coordinates.NetworkCoordinates.gain`); larger values trade
+        loop error for a smaller network (fewer digits in its state).
+    search_gain_penalty : float
+        The weight the search runs with (at least ``gain_penalty``), relaxed to
+        ``gain_penalty`` in the polishing stages (:func:`penalty_schedule`): it keeps the
+        search in well-conditioned basins, which makes it reliable (measured over seeds
+        and plant sets in ``benchmarks/closed_loop_quality.py``); 0: none.
     init : FitResult, mapping or list of them, optional
         Extra starts (see :func:`~mtcontrol.starts.initial_point`), beside the open-loop
         stage's.
@@ -206,8 +246,12 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
         if not (dynamic_range_slack >= 0 and np.isfinite(dynamic_range_slack)):
             raise InvalidInputError("dynamic_range_slack must be a finite number >= 0, got "
                                     f"{dynamic_range_slack!r}")
+    gain_penalty = check_gain_penalty(gain_penalty)
+    search_weight = max(check_gain_penalty(search_gain_penalty, "search_gain_penalty"),
+                        gain_penalty)
     objective = ClosedLoopObjective(targets, plants, N, weights=weights, z_max=z_max,
-                                    gain_penalty=gain_penalty)
+                                    gain_penalty=search_weight)
+    final = objective.with_gain_penalty(gain_penalty)
     # The starts come from the relative open-loop objective: the unweighted one ignores
     # targets of small norm (the aircraft's LQG has ||Sigma^D||^2 = 0.007 against 40-56).
     warm = MultiTaskObjective(objective.targets, N, weights="relative", z_max=z_max,
@@ -219,8 +263,10 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
     inits = [] if init is None else list(init) if isinstance(init, (list, tuple)) else [init]
     extra = [initial_point(warm, i) for i in inits]
     rng = np.random.default_rng(seed)
+    schedule = penalty_schedule(search_weight, gain_penalty) if search_weight else []
     info = {"restarts": restarts, "maxiter": maxiter, "open_loop_maxiter": open_loop_maxiter,
-            "gain_penalty": objective.gain_penalty}
+            "gain_penalty": gain_penalty, "search_gain_penalty": search_weight,
+            "penalty_schedule": schedule}
 
     with progress_callback(progress, f"closed-loop fit N={N} M={objective.M}", None) as \
             callback, threadpool_limits(limits=1, user_api="blas"):
@@ -241,14 +287,21 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
         if stabilized:
             run, info["schedule"] = _refine(objective, np.vstack(stabilized), maxiter,
                                             callback)
-            best, verified, selection = _verified_choice(objective, run, dynamic_range_slack)
             info["restart_costs"] = run.cost.tolist()
-            info["verified_costs"] = {str(k): v for k, v in verified.items()}
+            finite = np.flatnonzero(np.isfinite(run.cost))
+            candidates = finite[np.argsort(run.cost[finite], kind="stable")][:VERIFIED]
+            if schedule and candidates.size:
+                run = _polish(objective, run.x[candidates], schedule, callback)
+            elif candidates.size:
+                run = replace(run, x=run.x[candidates], cost=run.cost[candidates],
+                              nit=run.nit[candidates], converged=run.converged[candidates])
+            best, verified, selection = _verified_choice(final, run.x, dynamic_range_slack)
+            info["verified_costs"] = list(verified.values())
             if selection is not None:
                 info["selection"] = selection
 
     if best is not None:
-        theta, converged, nit, history = (objective.normalize(run.x[best]),
+        theta, converged, nit, history = (final.normalize(run.x[best]),
                                           bool(run.converged[best]), int(run.nit[best]),
                                           run.history)
     else:
@@ -258,7 +311,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
     result = FitResult.from_objective(record, theta, method="closed-loop", seed=seed,
                                       converged=converged, nit=nit, history=history,
                                       start_time=start_time, info=info)
-    result.info.update(closed_loop_info(result, objective))
+    result.info.update(closed_loop_info(result, final))
     if best is None:
         abscissa = np.round(result.info["closed_loop_abscissa"], 4).tolist()
         result.success, result.status = False, 2

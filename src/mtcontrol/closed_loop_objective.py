@@ -195,6 +195,12 @@ class ClosedLoopObjective(CoordinateViews):
             other._set_shift(shift)
         return other
 
+    def with_gain_penalty(self, gain_penalty) -> ClosedLoopObjective:
+        """The same objective with another weight of the conditioning term."""
+        other = copy.copy(self)
+        other.gain_penalty = check_gain_penalty(gain_penalty)
+        return other
+
     def _group_loops(self, g: _Group, W, B, C, A_L):
         """``A_n`` of the group's tasks, (K, g, n_p + N, n_p + N), unshifted."""
         K = W.shape[0]

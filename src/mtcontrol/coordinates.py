@@ -15,8 +15,8 @@ changes no linearization (``-I + D_i S^-1 W S = S^-1 (-I + D_i W) S``), so every
 objective is flat along it.  :meth:`NetworkCoordinates.balanced` moves a parameter
 vector to the balanced member of its orbit (:func:`mtcontrol.h2.balancing_exponents`,
 powers of 2: exact), which the fits do to hold the gauge, and
-:meth:`NetworkCoordinates.gain` is the network's size that no gauge can shrink, the
-conditioning term of the objectives (``gain_penalty``).
+:meth:`NetworkCoordinates.gain` is the conditioning term of the objectives
+(``gain_penalty``), smallest over the orbit at the balanced member.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from ._defaults import Z_MAX
 from ._validation import check_positive_float, check_positive_int
-from .h2 import balanced_size, balancing_exponents, scale_realization
+from .h2 import balancing_exponents, scale_realization
 
 __all__ = ["NetworkCoordinates", "CoordinateViews"]
 
@@ -114,10 +114,20 @@ class NetworkCoordinates:
         _, (W, B, C) = self.gauge(W, B, C)
         return self.pack(W, B, C, z)
 
-    def gain(self, W, B, C):
-        """The network's size ``min_S ||(S^-1 W S, S^-1 B, C S)||_F^2`` and its gradient
-        (:func:`mtcontrol.h2.balanced_size`): the conditioning term of the objectives."""
-        return balanced_size(W, B, C)
+    @staticmethod
+    def gain(W, B, C):
+        """The conditioning term of the objectives, ``||W||_F^2 + ||B||_F^2 + ||C||_F^2``
+        (batched), and its gradient ``(2 W, 2 B, 2 C)``.
+
+        Over the gauge orbit it is smallest at the balanced realization
+        (:func:`mtcontrol.h2.balancing_exponents`, which minimizes it with the diagonal
+        of ``W`` left out), where it is the network's size that no diagonal rescaling can
+        shrink: so the term bounds the network and holds the gauge at once, since the
+        rest of every objective is flat along the orbit.
+        """
+        value = (np.sum(W * W, axis=(-2, -1)) + np.sum(B * B, axis=(-2, -1))
+                 + np.sum(C * C, axis=(-2, -1)))
+        return value, (2.0 * W, 2.0 * B, 2.0 * C)
 
 
 class CoordinateViews:

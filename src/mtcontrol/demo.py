@@ -38,7 +38,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ._defaults import GAIN_PENALTY
 from ._serialize import atomic_write_text, dumps
 from .closed_loop_fit import fit_closed_loop
 from .fitting import fit
@@ -70,7 +69,7 @@ SETTLE = 1.0
 
 
 def run_demo(out, *, order=3, seed=0, restarts=None, maxiter=None, z_max=5.0,
-             gain_penalty=GAIN_PENALTY, delta=1e-2, horizon=10.0, progress=False,
+             gain_penalty=0.0, delta=1e-2, horizon=10.0, progress=False,
              open_loop_maxiter=None, max_extra_order=3, plots=True, output=DEFAULT_OUTPUT,
              dynamic_range_slack=None) -> dict:
     """Run the demo and write its files; returns the summary (also ``summary.json``).
@@ -90,7 +89,8 @@ def run_demo(out, *, order=3, seed=0, restarts=None, maxiter=None, z_max=5.0,
     z_max : float
         Bound on the pre-activations ``|z|`` for both fits.
     gain_penalty : float
-        Conditioning weight of the closed-loop fit (:func:`mtcontrol.fit_closed_loop`).
+        Conditioning weight of the closed-loop fit's result
+        (:func:`mtcontrol.fit_closed_loop`).
     delta : float
         Pre-activation excursion of the first impulse the linear-range search tries.
     horizon : float

@@ -7,8 +7,7 @@ along its diagonal gauge) they lose every digit.  Here each realization is first
 balanced by a diagonal similarity of powers of 2 (:func:`balancing_exponents`, exact),
 every Gramian block is refined with residuals in double-double (:mod:`mtcontrol._dd`)
 and the traces and their difference are formed in double-double: :func:`h2_squared`,
-:func:`gramian`, :func:`h2_error`.  :func:`balanced_size` is the size of a realization
-that no diagonal rescaling can shrink.  Nothing here is specific to the paper.
+:func:`gramian`, :func:`h2_error`.  Nothing here is specific to the paper.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from scipy.linalg.lapack import dtrsyl as _trsyl
 
 from ._dd import Accumulator, two_sum
 
-__all__ = ["h2_squared", "balancing_exponents", "balanced_size", "scale_realization",
+__all__ = ["h2_squared", "balancing_exponents", "scale_realization",
            "Gramian", "gramian", "H2Error", "h2_error"]
 
 _EPS = np.finfo(float).eps
@@ -38,7 +37,7 @@ def h2_squared(A, B, C) -> float:
 #: Newton iterations of the balancing (each minimizes a convex quadratic model; a few
 #: suffice from any start, two from a balanced one) and the accuracy they stop at.
 _BALANCE_ITERATIONS = 60
-_BALANCE_TOL = 1e-10
+_BALANCE_TOL = 1e-8
 
 
 def _balancing_log_scale(a, b, c, tol=_BALANCE_TOL):
@@ -135,40 +134,10 @@ def balancing_exponents(A, B, C) -> np.ndarray:
     -------
     (..., n) ndarray of int
     """
-    # Rounded to powers of 2; to many digits, so that a rescaled realization rounds alike.
-    t = _balancing_log_scale(*_balancing_weights(A, B, C), tol=1e-8)
-    return np.rint(t / np.log(2.0)).astype(int)
-
-
-def balanced_size(A, B, C):
-    """``min_T ||(T^-1 A T, T^-1 B, C T)||_F^2`` over positive diagonal ``T`` and its
-    gradient with respect to ``(A, B, C)``; leading dimensions are a batch.
-
-    The size of a realization that no diagonal rescaling can shrink: it does not depend
-    on the coordinates the realization is given in.  At the minimizer ``t`` (see
-    :func:`balancing_exponents`, here not rounded) the gradient is that of the norm
-    with ``t`` held (the envelope theorem): ``2 A_ij e^{2 (t_j - t_i)}``,
-    ``2 B_ik e^{-2 t_i}``, ``2 C_kj e^{2 t_j}``.
-
-    Parameters
-    ----------
-    A : (..., n, n) array_like
-    B : (..., n, m) array_like
-    C : (..., p, n) array_like
-
-    Returns
-    -------
-    value : (...) ndarray
-    gradient : tuple of ndarray
-        ``(dA, dB, dC)``, shaped as ``A``, ``B``, ``C``.
-    """
-    A, B, C = (np.asarray(X, dtype=float) for X in (A, B, C))
+    # Rounded to powers of 2; the minimizer to many digits, so that a rescaled
+    # realization rounds alike.
     t = _balancing_log_scale(*_balancing_weights(A, B, C))
-    sA = np.exp(2.0 * (t[..., None, :] - t[..., :, None]))
-    sB, sC = np.exp(-2.0 * t)[..., :, None], np.exp(2.0 * t)[..., None, :]
-    value = (np.sum(A * A * sA, axis=(-2, -1)) + np.sum(B * B * sB, axis=(-2, -1))
-             + np.sum(C * C * sC, axis=(-2, -1)))
-    return value, (2.0 * A * sA, 2.0 * B * sB, 2.0 * C * sC)
+    return np.rint(t / np.log(2.0)).astype(int)
 
 
 def scale_realization(A, B, C, e):

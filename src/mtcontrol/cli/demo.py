@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from .._defaults import GAIN_PENALTY
 from .._validation import check_gain_penalty, check_positive_float, check_positive_int
 from ..demo import run_demo
 from ..exceptions import InvalidInputError
@@ -34,9 +33,10 @@ def register(sub) -> None:
                    help="iterations of the closed-loop refinement (default: its budget)")
     p.add_argument("--z-max", type=float, default=5.0,
                    help="bound on the pre-activations |z| for both fits")
-    p.add_argument("--gain-penalty", type=float, default=GAIN_PENALTY, metavar="LAMBDA",
-                   help="conditioning weight of the closed-loop fit: LAMBDA times the "
-                        "network's balanced size (0: none)")
+    p.add_argument("--gain-penalty", type=float, default=0.0, metavar="LAMBDA",
+                   help="conditioning weight kept in the closed-loop fit's result: LAMBDA "
+                        "times the network's balanced size (the search always starts with "
+                        "one)")
     p.add_argument("--delta", type=float, default=1e-2,
                    help="pre-activation excursion of the first impulse the linear-range "
                         "search tries")
