@@ -22,7 +22,16 @@ from .objective import evaluate_cost
 from .targets import as_target, as_targets, h2_norm_squared
 
 __all__ = ["fit_fields", "check_fit_result", "adapt_fields", "check_adapt_result",
-           "COST_RTOL"]
+           "COST_RTOL", "STATUS_MESSAGES"]
+
+#: ``status`` codes of the results (:mod:`mtcontrol.results`).
+STATUS_MESSAGES = {
+    0: "converged: gradient or relative cost decrease below tolerance",
+    1: "not converged: maxiter reached or the line search could not decrease the cost",
+    2: "no start could be brought to a controller that stabilizes every loop",
+    3: "no start is feasible (no pre-activation tried makes -I + D W Hurwitz)",
+    4: "no improvement over the trivial controller C = 0: the fit stopped at its cost",
+}
 
 #: Relative tolerance of the recomputed costs (the optimizer's eigenbasis solves and the
 #: reference Schur solves agree to about 1e-10 on well-conditioned controllers).
@@ -35,14 +44,23 @@ def _get(data, name):
     return data[name]
 
 
+def _entry(v, allow_nan) -> bool:
+    if isinstance(v, str):  # how non-finite numbers are written (mtcontrol._serialize)
+        return allow_nan and v in ("nan", "inf", "-inf")
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
 def _matrix(data, name, shape=None, *, ndim=2, allow_nan=False):
     value = _get(data, name)
-    arr = np.array(value, dtype=object) if isinstance(value, list) else None
+    try:
+        arr = np.array(value, dtype=object) if isinstance(value, list) else None
+    except ValueError:  # ragged
+        arr = None
     if arr is None or arr.ndim != ndim or arr.size == 0 or not all(
-            isinstance(v, numbers.Real) and not isinstance(v, bool) for v in arr.flat):
+            _entry(v, allow_nan) for v in arr.flat):
         raise InvalidInputError(f"field {name!r} must be a {ndim}-D list of numbers"
                                 + (f" of shape {shape}" if shape else ""))
-    arr = arr.astype(float)
+    arr = np.array([as_float(v, f"field {name!r}") for v in arr.flat]).reshape(arr.shape)
     if shape is not None and arr.shape != shape:
         raise InvalidInputError(f"field {name!r} has shape {arr.shape}, expected {shape}")
     if not allow_nan and not np.all(np.isfinite(arr)):
@@ -93,9 +111,19 @@ def _z_max(data):
 
 
 def _status(data):
-    if "status" in data:
-        return _int(data, "status")
-    return 0 if _bool(data, "success") else 1
+    """The ``status`` code (from ``success`` in files without one), checked against
+    :data:`STATUS_MESSAGES` and against ``success`` (true exactly for status 0)."""
+    success = _bool(data, "success")
+    if "status" not in data:
+        return 0 if success else 1
+    status = _int(data, "status")
+    if status not in STATUS_MESSAGES:
+        raise InvalidInputError(f"field 'status' = {status} is not a status code "
+                                f"({', '.join(map(str, STATUS_MESSAGES))})")
+    if success != (status == 0):
+        raise InvalidInputError(f"field 'success' = {str(success).lower()} contradicts field "
+                                f"'status' = {status} (success is true exactly for status 0)")
+    return status
 
 
 def _controller_fields(data):
@@ -200,11 +228,12 @@ def check_fit_result(result) -> None:
     clipped = np.maximum(ev.task_costs, 0)
     for i, (stored, computed) in enumerate(zip(result.task_costs, clipped)):
         if not _close(stored, computed, trivial):
-            raise InvalidInputError(f"field 'task_costs'[{i}] = {stored!r} does not match the "
-                                    f"H2 error of the stored controller ({computed!r})")
+            raise InvalidInputError(f"field 'task_costs'[{i}] = {float(stored)!r} does not "
+                                    "match the H2 error of the stored controller "
+                                    f"({float(computed)!r})")
     if not _close(result.cost, float(result.weights @ clipped), trivial):
-        raise InvalidInputError(f"field 'cost' = {result.cost!r} does not match the cost of "
-                                f"the stored controller ({ev.cost!r})")
+        raise InvalidInputError(f"field 'cost' = {float(result.cost)!r} does not match the "
+                                f"cost of the stored controller ({float(ev.cost)!r})")
 
 
 def adapt_fields(data) -> dict:
@@ -256,13 +285,13 @@ def check_adapt_result(result) -> None:
     """
     trivial = h2_norm_squared(result.target)
     if not _close(result.trivial, trivial, trivial):
-        raise InvalidInputError(f"field 'trivial' = {result.trivial!r} is not the squared H2 "
-                                f"norm of the target ({trivial!r})")
+        raise InvalidInputError(f"field 'trivial' = {float(result.trivial)!r} is not the "
+                                f"squared H2 norm of the target ({float(trivial)!r})")
     if result.status == 3:
         return
     c = result.controller
     error = max(float(_recomputed(c.W, c.B, c.C, result.pre_activation,
                                   [result.target]).cost), 0.0)
     if not _close(result.h2_error, error, trivial):
-        raise InvalidInputError(f"field 'h2_error' = {result.h2_error!r} does not match the "
-                                f"H2 error of the stored controller ({error!r})")
+        raise InvalidInputError(f"field 'h2_error' = {float(result.h2_error)!r} does not "
+                                f"match the H2 error of the stored controller ({error!r})")

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._serialize import atomic_write_text, dumps, read_json
+from ._serialize import atomic_write_text, dumps, json_matrix_problem, read_json
 from .exceptions import InvalidInputError
 from .targets import Target, as_targets
 
 __all__ = ["load_targets", "load_target", "save_targets", "targets_to_json", "read_json",
-           "write_json"]
+           "write_json", "read_target_objects", "targets_from_objects", "target_object_problem",
+           "target_sizes"]
 
 
 def load_targets(path) -> list[Target]:
@@ -37,18 +38,73 @@ def load_targets(path) -> list[Target]:
         If the file cannot be read or parsed, or a target is invalid; the message
         names the file and the offending target.
     """
+    return targets_from_objects(read_target_objects(path), path)
+
+
+def read_target_objects(path) -> list[dict]:
+    """The target objects of a targets file, as parsed, their form checked: a list of
+    ``{A, B, C}`` objects whose matrices are lists of numbers (not strings, ``true`` or
+    ``null``).  :func:`targets_from_objects` validates them as systems.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    list of dict
+    """
     path = Path(path)
     data = read_json(path, "targets file")
     if isinstance(data, dict) and "targets" in data:
         data = data["targets"]
     if not isinstance(data, list):
         raise InvalidInputError(f"targets file {path}: expected a list of {{A, B, C}} objects")
+    if not data:
+        raise InvalidInputError(f"targets file {path} holds no targets (an empty list)")
     for i, item in enumerate(data):
-        if not isinstance(item, dict):
-            raise InvalidInputError(
-                f"targets file {path}: target {i} is not an object with A, B, C")
+        problem = target_object_problem(item)
+        if problem:
+            raise InvalidInputError(f"targets file {path}: target {i} {problem}")
+    return data
+
+
+def target_object_problem(item) -> str | None:
+    """What keeps a parsed JSON ``item`` from being a target object, or ``None``."""
+    if not isinstance(item, dict):
+        return "is not an object with A, B, C"
+    missing = [k for k in "ABC" if k not in item]
+    if missing:
+        return f"has no {missing[0]} (need A, B, C)"
+    for key in ("A", "B", "C", "D"):
+        problem = json_matrix_problem(item[key]) if key in item else None
+        if problem:
+            return f"{key} {problem}"
+    return None
+
+
+def target_sizes(objects) -> tuple[list[int], int, int]:
+    """``(state sizes, inputs, outputs)`` of checked target objects (those of the first
+    for the inputs and outputs), read without building the systems."""
+    first = objects[0]
+    return ([_shape(t["A"])[0] for t in objects], _shape(first["B"])[1],
+            _shape(first["C"], row=True)[0])
+
+
+def _shape(value, row=False) -> tuple[int, int]:
+    # As as_system reads a matrix: a number is 1 x 1, a flat list a column (a row for C).
+    if not isinstance(value, list):
+        return 1, 1
+    if value and isinstance(value[0], list):
+        return len(value), len(value[0])
+    return (1, len(value)) if row else (len(value), 1)
+
+
+def targets_from_objects(objects, path) -> list[Target]:
+    """Targets validated from the objects :func:`read_target_objects` read from ``path``."""
     try:
-        return as_targets(data)
+        return as_targets(objects)
     except ValueError as exc:
         raise InvalidInputError(f"targets file {path}: {exc}") from None
 
@@ -97,6 +153,9 @@ def load_target(path) -> Target:
     if not isinstance(data, list) or len(data) != 1 or not isinstance(data[0], dict):
         raise InvalidInputError(f"target file {path}: expected one {{A, B, C}} object or a "
                          f"one-element list of them")
+    problem = target_object_problem(data[0])
+    if problem:
+        raise InvalidInputError(f"target file {path}: the target {problem}")
     try:
         return as_targets(data)[0]
     except ValueError as exc:

@@ -14,11 +14,12 @@ Functions
 
 from __future__ import annotations
 
-from pathlib import Path
+import io
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from ._serialize import atomic_write_bytes
 from .experiments import box_stats
 
 __all__ = ["BLUE", "RED", "box_plot", "mean_plot", "impulse_grid_plot", "switching_plot"]
@@ -28,10 +29,12 @@ RED = (0.85, 0.325, 0.098)
 
 
 def _save(fig: Figure, path, dpi=150) -> None:
+    # Drawn in memory, then written as every file is (atomically, never over a
+    # directory, a FIFO or a read-only file: mtcontrol._serialize).
     if path is not None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=dpi)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, dpi=dpi, format="png")
+        atomic_write_bytes(path, buffer.getvalue())
 
 
 def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str | None = None,

@@ -22,7 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ._result_checks import adapt_fields, check_adapt_result, check_fit_result, fit_fields
+from ._result_checks import (
+    STATUS_MESSAGES,
+    adapt_fields,
+    check_adapt_result,
+    check_fit_result,
+    fit_fields,
+)
 from ._serialize import atomic_write_text, dumps, jsonable, read_json
 from .activation import sigmoid, softplus
 from .controller import NeuralController
@@ -34,16 +40,6 @@ __all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_ME
 #: Version of the JSON formats written by :meth:`FitResult.save` and
 #: :meth:`AdaptResult.save`.
 FORMAT_VERSION = 1
-
-#: ``status`` codes of the results.
-STATUS_MESSAGES = {
-    0: "converged: gradient or relative cost decrease below tolerance",
-    1: "not converged: maxiter reached or the line search could not decrease the cost",
-    2: "no start could be brought to a controller that stabilizes every loop",
-    3: "no start is feasible (no pre-activation tried makes -I + D W Hurwitz)",
-    4: "no improvement over the trivial controller C = 0: the fit stopped at its cost",
-}
-
 
 class TaskViews:
     """Gains, equilibria and biases derived from ``pre_activation`` by Theorem 1.
@@ -105,7 +101,8 @@ class _Persistent:
             hint = " (a targets file?)" if isinstance(data, list) else ""
             raise InvalidInputError(f"not an {cls.FORMAT} but a JSON "
                                     f"{type(data).__name__}{hint}")
-        if data.get("version") != FORMAT_VERSION:
+        version = data.get("version")
+        if type(version) is not int or version != FORMAT_VERSION:  # true == 1 in Python
             raise InvalidInputError(f"unsupported {cls.FORMAT} version {data.get('version')!r} "
                                     f"(this mtcontrol reads version {FORMAT_VERSION})")
 

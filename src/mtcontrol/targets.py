@@ -10,6 +10,7 @@ entries, and input/output sizes that differ between targets.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -18,6 +19,7 @@ import numpy as np
 import scipy.signal
 
 from ._defaults import HURWITZ_MARGIN
+from ._validation import check_positive_int, check_seed
 from .exceptions import InvalidInputError
 from .lti import h2_squared
 
@@ -75,11 +77,18 @@ ENTRY_LIMIT = 1e150
 def _matrix(value, name: str, label: str) -> np.ndarray:
     try:
         arr = np.array(value)
+        if arr.dtype.kind not in "iufc" and not (arr.dtype == object and all(
+                isinstance(v, numbers.Number) and not isinstance(v, bool) for v in arr.flat)):
+            # Strings ("-1"), booleans and None would be converted (or become NaN).
+            raise InvalidInputError(f"{label}: {name} is not a numeric matrix (it holds "
+                                    f"{_non_numeric(arr)})")
         if np.iscomplexobj(arr):
             if np.any(arr.imag != 0):
                 raise InvalidInputError(f"{label}: {name} has complex entries")
             arr = arr.real
         arr = arr.astype(float)
+    except OverflowError:
+        raise InvalidInputError(f"{label}: {name} has an entry beyond the float range") from None
     except (TypeError, ValueError) as exc:
         if isinstance(exc, InvalidInputError):
             raise
@@ -99,6 +108,16 @@ def _matrix(value, name: str, label: str) -> np.ndarray:
             f"{label}: {name} has an entry of magnitude {peak:.3g}, beyond "
             f"{ENTRY_LIMIT:.0e}: products such as B B^T would overflow float64")
     return arr
+
+
+def _non_numeric(arr) -> str:
+    if arr.dtype.kind == "b":
+        return "booleans"
+    for v in arr.flat:
+        v = v.item() if isinstance(v, np.generic) else v
+        if v is None or isinstance(v, (str, bool)) or not isinstance(v, numbers.Number):
+            return "None" if v is None else f"the {type(v).__name__} {v!r}"
+    return "no numbers"  # pragma: no cover - only called for a non-numeric array
 
 
 def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
@@ -249,7 +268,8 @@ def as_targets(targets: Sequence) -> list[Target]:
         Float64 copies, in the given order.  Error messages name targets by their
         zero-based index (``"target 0"`` is the first).
     """
-    if isinstance(targets, (control.StateSpace, scipy.signal.StateSpace, Target)):
+    if isinstance(targets, (control.StateSpace, scipy.signal.StateSpace, Target,
+                            control.TransferFunction)) or _is_matrix_triple(targets):
         targets = [targets]
     try:
         items = list(targets)
@@ -267,6 +287,18 @@ def as_targets(targets: Sequence) -> list[Target]:
                 f"{m} inputs and {p} outputs: all targets must share them"
                 )
     return out
+
+
+def _is_matrix_triple(value) -> bool:
+    """Whether ``value`` is one ``(A, B, C)`` (or ``(A, B, C, D)``) of matrices rather
+    than a sequence of systems: its first item is a 2-D matrix, which no system is."""
+    if not isinstance(value, (tuple, list)) or len(value) not in (3, 4):
+        return False
+    try:
+        first = np.asarray(value[0])
+    except (TypeError, ValueError):  # a ragged sequence: systems
+        return False
+    return first.ndim == 2
 
 
 def to_statespace(target: Target, name: str | None = None) -> control.StateSpace:
@@ -388,8 +420,9 @@ def random_targets(
     list of control.StateSpace
     """
     for name, value in (("M", M), ("n", n), ("inputs", inputs), ("outputs", outputs)):
-        if int(value) != value or value < 1:
-            raise InvalidInputError(f"{name} must be a positive integer, got {value!r}")
+        check_positive_int(name, value)
+    if not isinstance(seed, (np.random.Generator, np.random.SeedSequence)):
+        seed = check_seed("seed", seed)
     rng = np.random.default_rng(seed)
     return [
         to_statespace(_random_target(int(n), int(inputs), int(outputs), rng))
