@@ -17,7 +17,8 @@ import time
 
 from .exceptions import ClusterError, InvalidInputError, MissingDependencyError
 
-__all__ = ["DASK_TIMEOUT", "check_address", "connect", "cluster", "wait_for_results"]
+__all__ = ["DASK_TIMEOUT", "check_address", "connect", "cluster", "wait_for_results",
+           "check_workers"]
 
 #: Seconds to wait for a scheduler to answer, and for a worker to appear when the
 #: cluster has none, before giving up.
@@ -28,7 +29,13 @@ _ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?"
 
 
 def check_address(address) -> str:
-    """``address`` (``[tcp://]HOST[:PORT]``) if its form and port are valid."""
+    """``address`` (``[tcp://]HOST[:PORT]``) if its form and port are valid.
+
+    Only ``tcp://`` is taken: ``tls://`` needs credentials that an address cannot
+    carry, ``inproc://`` reaches only a scheduler in this process, and ``http://``
+    and the like are not Dask protocols (connect with a ``distributed.Client`` of
+    your own for those).
+    """
     if not isinstance(address, str) or not address.strip():
         raise InvalidInputError(f"scheduler address must be a string such as "
                                 f"tcp://HOST:8786, got {address!r}")
@@ -36,6 +43,11 @@ def check_address(address) -> str:
     if match is None:
         raise InvalidInputError(f"scheduler address {address!r} is not of the form "
                                 "tcp://HOST:PORT")
+    if match["scheme"] not in (None, "tcp"):
+        raise InvalidInputError(
+            f"scheduler address {address!r}: the protocol {match['scheme']}:// is not "
+            "supported; give tcp://HOST:PORT (for tls:// or others pass a "
+            "distributed.Client)")
     port = match["port"]
     if port is not None and (not port.isdigit() or not 1 <= int(port) <= 65535):
         raise InvalidInputError(f"scheduler address {address!r}: port must be an integer "
@@ -63,7 +75,7 @@ def connect(scheduler, timeout: float = DASK_TIMEOUT):
         raise InvalidInputError(f"timeout must be a positive number of seconds, got {timeout!r}")
     try:
         client = distributed.Client(address, timeout=timeout, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, TypeError, ValueError) as exc:
         raise ClusterError(f"cannot reach the Dask scheduler at {address} within "
                            f"{timeout:g} s ({' '.join(str(exc).split()) or type(exc).__name__})"
                            ) from None
@@ -108,6 +120,7 @@ def wait_for_results(client, calls, *, timeout: float = DASK_TIMEOUT, poll: floa
     Unfinished futures are cancelled on exit.
     """
     calls = list(calls)
+    check_workers(client)
     futures = [client.submit(fn, arg, pure=False) for _, (fn, arg) in calls]
     label = {f.key: lab for f, (lab, _) in zip(futures, calls)}
     pending = list(futures)
@@ -129,11 +142,47 @@ def wait_for_results(client, calls, *, timeout: float = DASK_TIMEOUT, poll: floa
                 raise ClusterError(
                     f"the Dask cluster at {client.scheduler.address} has had no worker "
                     f"for {timeout:g} s ({len(pending)} fits waiting): start workers "
-                    "(dask worker ADDRESS) or check why they died; fits finished so far "
-                    "are saved; run the same command again to resume")
+                    "(dask worker ADDRESS) or check why they died (their log: a worker "
+                    "that cannot import mtcontrol dies when given a fit); fits finished "
+                    "so far are saved; run the same command again to resume")
     finally:
         if client.status == "running":
             client.cancel([f for f in futures if not f.done()])
+
+
+_PROBE = """
+def probe():
+    try:
+        import mtcontrol.sweep
+    except BaseException as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
+"""
+
+
+def _probe():
+    # Built from source text so that it pickles by value: a worker that cannot import
+    # mtcontrol can still run it (a function of this module would not deserialize).
+    namespace = {"__name__": "mtcontrol_worker_probe"}
+    exec(_PROBE, namespace)
+    return namespace["probe"]
+
+
+def check_workers(client) -> None:
+    """Raise :class:`ClusterError` naming a worker of ``client``'s cluster that cannot
+    import mtcontrol: such a worker dies on the first fit it is given, and its error
+    stays in its own log."""
+    try:
+        answers = client.run(_probe(), on_error="return")
+    except Exception:  # noqa: BLE001 - no answer: the wait's own checks report it
+        return
+    for worker, answer in sorted(answers.items()):
+        if isinstance(answer, BaseException):
+            answer = f"{type(answer).__name__}: {answer}"
+        if answer is not None:
+            raise ClusterError(
+                f"the Dask worker {worker} cannot import mtcontrol ({answer}): install "
+                "mtcontrol in the workers' environment and restart them; nothing was run")
 
 
 def _check_connected(client):

@@ -19,11 +19,11 @@ Store (:class:`ResultStore`)
     ends with a newline, parses, and has every row field.  An incomplete *last* line is
     what a kill leaves behind; it is cut off (with a warning) and its task is run
     again.  An unreadable line anywhere else is not a kill's doing, so it is an error,
-    never silently skipped.  A lock file keeps two sweeps from writing one directory.
-    When a sweep completes, ``results.jsonl`` is rewritten in canonical order (sorted
-    by the task fields) and ``results.csv`` is written next to it, so a sweep that was
-    killed and resumed ends with the same files as one that was not (but for
-    ``seconds``).
+    never silently skipped (:mod:`mtcontrol._store`).  A lock file keeps two sweeps
+    from writing one directory.  When a sweep completes, ``results.jsonl`` is
+    rewritten in canonical order (sorted by the task fields) and ``results.csv`` is
+    written next to it, so a sweep that was killed and resumed ends with the same
+    files as one that was not (but for ``seconds``).
 
 Backends
     ``workers=0``: in this process, serially.  ``workers=K >= 1``: a local
@@ -31,7 +31,9 @@ Backends
     start, so threads of the parent are not forked; one BLAS thread per worker, see
     :data:`WORKER_ENVIRONMENT`); each worker watches the driver and exits within a
     second of its death, even after a SIGKILL (:mod:`mtcontrol._processes`), and the
-    fork server and resource tracker follow.  As with any ``multiprocessing`` code, a script that
+    fork server and resource tracker follow.  An interrupted sweep (Ctrl-C, SIGTERM)
+    stops its workers at once; a worker that dies is replaced and its unfinished fits
+    run again, up to 3 times.  As with any ``multiprocessing`` code, a script that
     calls :func:`run_sweep` with several workers needs an
     ``if __name__ == "__main__":`` guard.  ``scheduler="tcp://HOST:PORT"``
     (or a ``distributed.Client``): an existing Dask cluster, through
@@ -49,55 +51,50 @@ use a fresh directory.
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
-import json
 import multiprocessing
 import multiprocessing.forkserver
+import numbers
 import os
 import sys
 import time
 import warnings
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from ._dask import DASK_TIMEOUT, cluster, wait_for_results
-from ._processes import watch_driver
+from ._processes import run_in_pool
 from ._progress import show_progress
-from ._rows import row_problem
-from ._serialize import atomic_write_text, jsonable
-from ._validation import check_positive_int
+from ._serialize import check_output_dir
+from ._store import (
+    CSV_NAME,
+    JSONL_NAME,
+    LOCK_NAME,
+    ROW_FIELDS,
+    STORE_FILES,
+    TASK_FIELDS,
+    ResultStore,
+    read_store,
+    row_key,
+    rows_equal,
+    scan_rows,
+    sort_key,
+)
 from .bounds import upper_bound
 from .exceptions import ClusterError, InvalidInputError, TaskError
 from .fitting import DEFAULT_METHOD, METHODS, fit
 from .targets import as_targets, h2_norm_squared, random_targets
 
 __all__ = ["Task", "ResultStore", "run_sweep", "run_task", "read_rows", "rows_equal",
-           "row_key", "default_workers", "ROW_FIELDS", "TASK_FIELDS"]
-
-#: Fields of a :class:`Task`; together they identify a row.
-TASK_FIELDS = ("experiment", "set_index", "M", "N", "method", "set_seed", "n", "seed",
-               "restarts", "maxiter", "bound")
-
-#: Columns of a row, in the order of ``results.csv``.
-ROW_FIELDS = TASK_FIELDS[:-1] + ("cost", "bound", "trivial_cost", "task_costs", "success",
-                                 "nit", "seconds")
-
-JSONL_NAME = "results.jsonl"
-CSV_NAME = "results.csv"
-LOCK_NAME = ".results.lock"
+           "row_key", "default_workers", "ROW_FIELDS", "TASK_FIELDS", "JSONL_NAME", "CSV_NAME",
+           "LOCK_NAME", "STORE_FILES"]
 
 
-def _check_int(name, value, minimum, label):
-    if not isinstance(value, int):
+def _check_int(name, value, minimum, label) -> int:
+    """``value`` as an ``int >= minimum`` (numpy integers too, not floats or bools)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise InvalidInputError(f"{label}: {name} must be an integer >= {minimum}, got {value!r}")
-    try:
-        check_positive_int(name, value, minimum)
-    except ValueError:
-        raise InvalidInputError(f"{label}: {name} must be an integer >= {minimum}, "
-                                f"got {value!r}") from None
+    return int(value)
 
 
 @dataclass(frozen=True)
@@ -154,12 +151,13 @@ class Task:
         label = f"task {self.experiment!r} set {self.set_index!r}"
         if not isinstance(self.experiment, str) or not self.experiment:
             raise InvalidInputError(f"{label}: experiment must be a nonempty string")
+        # Kept as Python ints (numpy integers are accepted): rows are JSON.
         for name, minimum in (("set_index", 0), ("M", 1), ("N", 1), ("set_seed", 0),
                               ("seed", 0), ("n", 1)):
-            _check_int(name, getattr(self, name), minimum, label)
+            object.__setattr__(self, name, _check_int(name, getattr(self, name), minimum, label))
         for name in ("restarts", "maxiter"):
             if getattr(self, name) is not None:
-                _check_int(name, getattr(self, name), 1, label)
+                object.__setattr__(self, name, _check_int(name, getattr(self, name), 1, label))
         if self.method not in METHODS:
             raise InvalidInputError(
                 f"{label}: method must be one of {METHODS}, got {self.method!r}")
@@ -214,217 +212,6 @@ def run_task(task: Task) -> dict:
     return task.run()
 
 
-def row_key(row: dict) -> tuple:
-    """The task key of a row (``bound`` is recorded as whether a bound was asked for)."""
-    return tuple(row[f] for f in TASK_FIELDS[:-1]) + (row["bound"] is not None,)
-
-
-def rows_equal(a: dict, b: dict) -> bool:
-    """Whether two rows agree in every field but the wall time ``seconds``."""
-    return ({k: v for k, v in a.items() if k != "seconds"}
-            == {k: v for k, v in b.items() if k != "seconds"})
-
-
-def _sort_key(row: dict) -> tuple:
-    # None (a fit default) sorts before any number; strings among strings.
-    return tuple((0, "") if v is None else (1, v) for v in row_key(row))
-
-
-class ResultStore:
-    """The rows of a sweep directory, in ``results.jsonl``; use as a context manager.
-
-    Entering takes an exclusive lock on the directory (``.results.lock``; the lock dies
-    with its process, even on SIGKILL), reads every complete row and cuts off an
-    incomplete last line (:attr:`repaired` is then the number of bytes removed).
-
-    Parameters
-    ----------
-    directory : path
-        Created if missing.
-
-    Raises
-    ------
-    ValueError
-        If another sweep holds the directory, if a line other than the last is not a
-        complete row, or if two rows for the same task disagree.
-    """
-
-    def __init__(self, directory):
-        self.directory = Path(directory)
-        self.path = self.directory / JSONL_NAME
-        self.rows: dict[tuple, dict] = {}
-        self.repaired = 0
-        self._lock = None
-        self._fd = None
-
-    def __enter__(self) -> ResultStore:
-        if self.path.exists() and not self.path.stat().st_mode & 0o222:
-            # Checked by the mode bits as well: root may write any file, but a file
-            # its owner made read-only is not one a sweep should modify.
-            raise InvalidInputError(f"{self.path} is read-only: the sweep cannot append "
-                                    "its rows (make it writable or use another --out)")
-        self._created_dir = not self.directory.exists()
-        self._created_file = not self.path.exists()
-        self._created_lock = not (self.directory / LOCK_NAME).exists()
-        self.directory.mkdir(parents=True, exist_ok=True)
-        import fcntl  # POSIX only: imported here so that the package loads everywhere
-        self._lock = open(self.directory / LOCK_NAME, "a")
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock.close()
-            self._lock = None
-            raise InvalidInputError(
-                f"{self.directory} is in use by another running sweep") from None
-        try:
-            self._load()
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        except BaseException:
-            self.__exit__(None, None, None)
-            raise
-        return self
-
-    def __exit__(self, *exc):
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-        if self._lock is not None:
-            self._remove_if_unused()
-            self._lock.close()  # releases the flock
-            self._lock = None
-
-    def _remove_if_unused(self):
-        # Nothing ran (a failed first fit, an unreachable cluster): leave no empty
-        # results.jsonl, lock file or directory of our own making behind.
-        if self.rows or not self._created_file:
-            return
-        with contextlib.suppress(OSError):
-            if self.path.stat().st_size == 0:
-                self.path.unlink()
-                if self._created_lock:
-                    (self.directory / LOCK_NAME).unlink()
-                if self._created_dir:
-                    self.directory.rmdir()
-
-    def _load(self):
-        data = self.path.read_bytes() if self.path.exists() else b""
-        rows, good, why = _scan(data, self.path)
-        if why:
-            self._cut(good, len(data), rows, why)
-        for number, row in enumerate(rows, start=1):
-            self._add(row, number)
-
-    def _cut(self, offset, size, rows, why):
-        try:
-            with open(self.path, "r+b") as fh:
-                fh.truncate(offset)
-                fh.flush()
-                os.fsync(fh.fileno())
-        except OSError as exc:
-            raise InvalidInputError(f"{self.path}: line {len(rows) + 1} {why} (left by an "
-                                    f"interrupted sweep) but it cannot be removed: "
-                                    f"{exc.strerror or exc}") from None
-        # Said only once the bytes are really gone.
-        warnings.warn(f"{self.path}: line {len(rows) + 1} {why} (left by an interrupted "
-                      f"sweep); removed {size - offset} bytes, its fit will be run again",
-                      RuntimeWarning, stacklevel=4)
-        self.repaired = size - offset
-
-    def _add(self, row, number=None):
-        key = row_key(row)
-        old = self.rows.get(key)
-        if old is not None:
-            if not rows_equal(old, row):
-                where = f", line {number}" if number else ""
-                raise InvalidInputError(f"{self.path}{where}: two different rows for the same task "
-                                 f"{dict(zip(TASK_FIELDS, key))}")
-            return
-        self.rows[key] = row
-
-    def append(self, row: dict) -> None:
-        """Add a row and make it durable: one ``write`` of the whole line, then ``fsync``."""
-        problem = row_problem(row, ROW_FIELDS)
-        if problem:
-            raise InvalidInputError(f"not a valid result row: {problem}")
-        data = (_row_json(row) + "\n").encode()
-        view = memoryview(data)
-        while view:
-            view = view[os.write(self._fd, view):]
-        os.fsync(self._fd)
-        self._add(row)
-
-    def canonical_rows(self) -> list[dict]:
-        """Every row, sorted by its task fields."""
-        return sorted(self.rows.values(), key=_sort_key)
-
-    def finalize(self) -> None:
-        """Rewrite ``results.jsonl`` in canonical order and write ``results.csv``.
-
-        Both files are written to temporary names and renamed, so a kill during this
-        step leaves the previous, complete file.
-        """
-        rows = self.canonical_rows()
-        text = "".join(_row_json(r) + "\n" for r in rows)
-        atomic_write_text(self.path, text)
-        os.close(self._fd)  # the old inode is gone; append to the new one
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
-        atomic_write_text(self.directory / CSV_NAME, _csv_text(rows))
-
-
-def _parse_row(line: bytes):
-    """``(row, None)``, or ``(None, None)`` for a line that is not JSON (what a kill
-    leaves), or ``(None, problem)`` for a JSON line that is not a valid row."""
-    try:
-        row = json.loads(line)
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        return None, None
-    problem = row_problem(row, ROW_FIELDS)
-    return (None, problem) if problem else (row, None)
-
-
-def _scan(data: bytes, path):
-    """Split a store's bytes into complete rows.
-
-    Returns ``(rows, good, why)``: ``good`` is the length of the prefix made of complete
-    lines and ``why`` says what is wrong with the rest (``None`` if nothing).  Only the
-    last line may be incomplete; a bad line before it raises ``ValueError``.
-    """
-    *lines, tail = data.split(b"\n")
-    # ``tail`` is b"" when the data end with a newline; anything else is a last line
-    # without its newline, incomplete by definition.
-    rows, good = [], 0
-    for number, line in enumerate(lines, start=1):
-        row, problem = _parse_row(line)
-        if problem:
-            raise InvalidInputError(f"{path}, line {number}: not a valid result row: "
-                                    f"{problem}; fix or remove the line")
-        if row is None:
-            if number == len(lines) and not tail:
-                return rows, good, "is not a complete row"
-            raise InvalidInputError(f"{path}, line {number}: not a complete result row "
-                             "(only the last line can be left incomplete by a kill); "
-                             "fix or remove the line")
-        rows.append(row)
-        good += len(line) + 1
-    return rows, good, ("has no final newline" if tail else None)
-
-
-def _row_json(row: dict) -> str:
-    """One row as a line of strict JSON."""
-    return json.dumps(jsonable(row), separators=(",", ":"), allow_nan=False)
-
-
-def _csv_text(rows) -> str:
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(ROW_FIELDS)
-    for r in rows:
-        writer.writerow(["" if r[f] is None else json.dumps(r[f]) if f == "task_costs"
-                         else repr(r[f]) if isinstance(r[f], float) else r[f]
-                         for f in ROW_FIELDS])
-    return buf.getvalue()
-
-
 def default_workers() -> int:
     """All the cores this process may use."""
     try:
@@ -476,14 +263,13 @@ def _run_processes(tasks, workers) -> Iterator[dict]:
     context.set_forkserver_preload(["mtcontrol.sweep"])
     with _environment(WORKER_ENVIRONMENT):
         multiprocessing.forkserver.ensure_running()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=watch_driver, initargs=(os.getpid(),))
-    try:
-        futures = {pool.submit(run_task, t): t for t in tasks}
-        for future in as_completed(futures):
-            yield _checked(futures[future], future.result)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    for task, future in run_in_pool(run_task, tasks, workers, context,
+                                    describe=Task.describe, warn=_warn_worker_died):
+        yield _checked(task, future.result)
+
+
+def _warn_worker_died(message):
+    warnings.warn(message, RuntimeWarning, stacklevel=2)
 
 
 def _run_dask(tasks, client, timeout) -> Iterator[dict]:
@@ -566,6 +352,11 @@ def run_sweep(tasks: Sequence[Task], directory, *, workers: int | None = None,
         One row per task, in the order of ``tasks``.
     """
     tasks = list(tasks)
+    if not tasks:
+        raise InvalidInputError("run_sweep got no tasks: give at least one Task")
+    if not isinstance(directory, (str, os.PathLike)):
+        raise InvalidInputError(f"directory must be a path, got {type(directory).__name__}")
+    check_output_dir(directory, "directory", files=STORE_FILES)
     for i, task in enumerate(tasks):
         if not isinstance(task, Task):
             raise InvalidInputError(f"tasks[{i}] is not a mtcontrol.sweep.Task "
@@ -613,8 +404,16 @@ def read_rows(directory) -> list[dict]:
     """The complete rows of a sweep directory, in canonical order.
 
     Read-only: it takes no lock and leaves an incomplete last line (an interrupted
-    sweep's) in place, skipping it; a bad line before the last raises ``ValueError``.
+    sweep's) in place, skipping it; a bad line before the last raises ``ValueError``,
+    and so does a ``directory`` that is not one or holds no ``results.jsonl``.
     """
+    if not isinstance(directory, (str, os.PathLike)):
+        raise InvalidInputError(f"directory must be a path, got {type(directory).__name__}")
+    if not Path(directory).is_dir():
+        what = "does not exist" if not os.path.lexists(directory) else "is not a directory"
+        raise InvalidInputError(f"{directory} {what}: give the directory of a sweep")
     path = Path(directory) / JSONL_NAME
-    rows, _, _ = _scan(path.read_bytes() if path.exists() else b"", path)
-    return sorted(rows, key=_sort_key)
+    if not os.path.lexists(path):
+        raise InvalidInputError(f"{directory} holds no sweep results (no {JSONL_NAME})")
+    rows, _, _ = scan_rows(read_store(path), path)
+    return sorted(rows, key=sort_key)
