@@ -36,15 +36,18 @@ real fits at sizes up to (M, N) = (50, 16) and (5, 32) (``benchmarks/memory_esti
 
 from __future__ import annotations
 
+import collections
 import math
 import os
+from collections.abc import Mapping
 
 from .exceptions import InvalidInputError
 from .multitask_objective import CHUNK_ENTRIES
 from .optimize import ARROW_MIN_PARAMS, Arrow, choose_solver
 from .starts import run_settings
 
-__all__ = ["fit_memory_estimate", "check_fit_memory", "available_memory", "format_bytes"]
+__all__ = ["fit_memory_estimate", "check_fit_memory", "available_memory", "format_bytes",
+           "memory_limit", "bounds_memory_estimate", "check_bounds_memory"]
 
 _GIB = 2.0 ** 30
 
@@ -73,14 +76,23 @@ def available_memory() -> float:
         return math.inf
 
 
+def _size_counts(state_sizes) -> dict:
+    """``{state size: number of targets}``."""
+    if isinstance(state_sizes, Mapping):
+        return dict(state_sizes)
+    return dict(collections.Counter(state_sizes))
+
+
 def fit_memory_estimate(state_sizes, N: int, m: int, p: int, restarts: int,
                         method: str) -> float:
     """Estimated peak bytes of the arrays of a fit (see the module docstring).
 
     Parameters
     ----------
-    state_sizes : sequence of int
-        The state size ``n_i`` of each target (``M`` of them).
+    state_sizes : sequence of int or mapping
+        The state size ``n_i`` of each target (``M`` of them), or a mapping from a
+        state size to its number of targets (so that ``--random 100000000`` is
+        estimated without a list of 10^8 sizes).
     N : int
         Controller order.
     m, p : int
@@ -96,13 +108,15 @@ def fit_memory_estimate(state_sizes, N: int, m: int, p: int, restarts: int,
     float
         Bytes.
     """
-    M = len(state_sizes)
+    counts = _size_counts(state_sizes)
+    M = sum(counts.values())
     s, b = N * N + N * m + p * N, N
     P = s + M * b
-    groups = set(state_sizes)
-    fixed = 8.0 * 4 * N * N * sum(n + N for n in groups)
-    per_point = sum(88.0 * N * N + 16.0 * ((n + N) * (6 * N + 5 * m) + 3 * (N + p) * (N + m))
-                    for n in state_sizes)
+    fixed = 8.0 * 4 * N * N * sum(n + N for n in counts)
+    per_point = sum(k * (88.0 * N * N + 16.0 * ((n + N) * (6 * N + 5 * m)
+                                                + 3 * (N + p) * (N + m)))
+                    for n, k in counts.items())
+    total_states = sum(n * k for n, k in counts.items())
     if method == "multistart":
         # The finite-difference Hessians of all starts form the largest batch.
         batch = restarts * (P if P < ARROW_MIN_PARAMS else s + b)
@@ -114,12 +128,37 @@ def fit_memory_estimate(state_sizes, N: int, m: int, p: int, restarts: int,
             models = 3.0 * P * P + rank * P
         else:
             models = 3.0 * (s * s + M * b * s + M * b * b + rank * P)
-        arrays = 4.0 * batch * P + restarts * models + 33.0 * sum(state_sizes) ** 2
+        arrays = 4.0 * batch * P + restarts * models + 33.0 * float(total_states) ** 2
     else:
         batch = 2 * restarts
         arrays = (5.0 if method == "bfgs" else 1.0) * restarts * P * P
     chunk = min(batch, max(1, CHUNK_ENTRIES // (M * N * N)))
     return fixed + chunk * per_point + 8.0 * (batch * (P + M + 1) + arrays)
+
+
+def memory_limit(max_memory="auto") -> tuple[float, str]:
+    """``(bytes, what)``: the limit ``max_memory`` stands for and how to name it.
+
+    Parameters
+    ----------
+    max_memory : "auto", float or None
+        Limit in bytes; ``"auto"`` is the memory available now
+        (:func:`available_memory`), ``None`` or ``inf`` no limit.
+
+    Returns
+    -------
+    tuple
+        ``(limit, what)``, ``limit`` ``inf`` for no limit.
+    """
+    if max_memory is None:
+        return math.inf, "no limit"
+    if isinstance(max_memory, str) and max_memory == "auto":
+        return available_memory(), "the memory available"
+    if (isinstance(max_memory, (int, float)) and not isinstance(max_memory, bool)
+            and max_memory > 0):
+        return float(max_memory), "max_memory"
+    raise InvalidInputError(f"max_memory must be 'auto', a positive number of bytes or "
+                            f"None, got {max_memory!r}")
 
 
 def check_fit_memory(state_sizes, N, m, p, restarts, method, max_memory="auto") -> float:
@@ -129,7 +168,7 @@ def check_fit_memory(state_sizes, N, m, p, restarts, method, max_memory="auto") 
     Parameters
     ----------
     state_sizes, N, m, p, restarts, method
-        As for :func:`fit_memory_estimate`.
+        As for :func:`fit_memory_estimate` (``state_sizes`` may be a mapping).
     max_memory : "auto", float or None
         Limit in bytes; ``"auto"`` is the memory available now
         (:func:`available_memory`), ``None`` or ``inf`` skips the check.
@@ -139,22 +178,64 @@ def check_fit_memory(state_sizes, N, m, p, restarts, method, max_memory="auto") 
     float
         The estimate in bytes.
     """
+    limit, what = memory_limit(max_memory)
     estimate = fit_memory_estimate(state_sizes, N, m, p, restarts, method)
-    if max_memory is None:
-        return estimate
-    if max_memory == "auto":
-        limit, what = available_memory(), "the memory available"
-    elif (isinstance(max_memory, (int, float)) and not isinstance(max_memory, bool)
-          and max_memory > 0):
-        limit, what = float(max_memory), "max_memory"
-    else:
-        raise InvalidInputError(f"max_memory must be 'auto', a positive number of bytes or "
-                                f"None, got {max_memory!r}")
     if estimate > limit:
         raise InvalidInputError(
-            f"this fit (M = {len(state_sizes)}, N = {N}, {restarts} starts, {method}) needs "
+            f"this fit (M = {sum(_size_counts(state_sizes).values())}, N = {N}, {restarts} "
+            f"start{'s' if restarts != 1 else ''}, {method}) needs "
             f"about {format_bytes(estimate)} of memory, more than {what} "
             f"({format_bytes(limit)}); use fewer targets, a smaller N or fewer restarts, "
             "or raise the limit (max_memory=BYTES, or --max-memory GIB on the command "
             "line; inf: no check)")
+    return estimate
+
+
+def bounds_memory_estimate(state_sizes) -> float:
+    """Estimated peak bytes of the Theorem 3 bound of targets of these state sizes: the
+    balanced truncation of their parallel system, of order ``sum n_i``, about 33 dense
+    matrices of that order (as for the structured start, module docstring).
+
+    Parameters
+    ----------
+    state_sizes : sequence of int or mapping
+        The state size ``n_i`` of each target, or ``{size: number of targets}``.
+
+    Returns
+    -------
+    float
+        Bytes.
+    """
+    return 8.0 * 33.0 * float(_order(state_sizes)) ** 2
+
+
+def _order(state_sizes) -> int:
+    return sum(n * k for n, k in _size_counts(state_sizes).items())
+
+
+def check_bounds_memory(state_sizes, max_memory="auto") -> float:
+    """Raise :class:`~mtcontrol.exceptions.InvalidInputError` if
+    :func:`bounds_memory_estimate` exceeds ``max_memory`` (as for
+    :func:`check_fit_memory`); return the estimate.
+
+    Parameters
+    ----------
+    state_sizes : sequence of int or mapping
+        As for :func:`bounds_memory_estimate`.
+    max_memory : "auto", float or None
+        Limit in bytes (:func:`memory_limit`).
+
+    Returns
+    -------
+    float
+        The estimate in bytes.
+    """
+    limit, what = memory_limit(max_memory)
+    estimate = bounds_memory_estimate(state_sizes)
+    if estimate > limit:
+        M = sum(_size_counts(state_sizes).values())
+        raise InvalidInputError(
+            f"the bounds of these {M} targets (a parallel system of order "
+            f"{_order(state_sizes)}) need about {format_bytes(estimate)} of memory, more "
+            f"than {what} ({format_bytes(limit)}); use fewer targets")
     return estimate

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._serialize import atomic_write_text, dumps
+from ._serialize import atomic_write_text, check_output_dir, dumps
 from .closed_loop_fit import fit_closed_loop
 from .fitting import fit
 from .loops import feedback_loop, loop_errors, loops
@@ -50,7 +50,7 @@ from .simulation import nonlinear_impulse_response, pre_activation_peak
 from .switching import MECHANISMS, simulate_switching, tracking
 from .targets import h2_norm_squared
 
-__all__ = ["run_demo", "evaluate", "switching_run", "PLANT_LABELS",
+__all__ = ["run_demo", "FILES", "evaluate", "switching_run", "PLANT_LABELS",
            "SWITCH_SEQUENCE", "SEGMENT", "SETTLE"]
 
 
@@ -68,9 +68,15 @@ SEGMENT = 5.0
 SETTLE = 1.0
 
 
+#: The files the demo writes in its output folder (the PNGs only with ``plots``).
+FILES = ("impulse.png", "impulse_paper.png", "switching.png", "result.json",
+         "result_paper.json", "summary.json")
+
+
 def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delta=1e-2,
              horizon=10.0, progress=False, open_loop_maxiter=1000, max_extra_order=3,
-             plots=True, output=DEFAULT_OUTPUT, dynamic_range_slack=None) -> dict:
+             plots=True, output=DEFAULT_OUTPUT, dynamic_range_slack=None,
+             max_memory="auto") -> dict:
     """Run the demo and write its files; returns the summary (also ``summary.json``).
 
     Parameters
@@ -106,15 +112,24 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     dynamic_range_slack : float, optional
         Passed to :func:`mtcontrol.fit_closed_loop`: trade loop error (cost up to
         ``1 + slack`` times the best) for dynamic range.
+    max_memory : "auto", float or None
+        Passed to :func:`mtcontrol.fit` (its memory guard).
 
     Returns
     -------
     dict
-        The summary, with ``out`` added.
+        The summary, with ``out`` added; ``files`` lists the files written (of
+        :data:`FILES`), not what else the folder holds.
+
+    Notes
+    -----
+    The folder is checked before any work (:func:`mtcontrol._serialize.check_output_dir`)
+    and created only when the first file is written, so a run that fails early leaves
+    nothing behind.
     """
     t_start = time.perf_counter()
+    check_output_dir(out, "out", files=FILES if plots else FILES[3:])
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     plants = benchmark_plants()
     controllers = benchmark_controllers(plants)
     names = list(PLANT_NAMES)
@@ -124,8 +139,9 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
 
     t0 = time.perf_counter()
     paper = fit(targets, order, seed=seed, restarts=restarts, weights=None, z_max=z_max,
-                progress=progress)
+                progress=progress, max_memory=max_memory)
     paper_seconds = time.perf_counter() - t0
+    paper.save(out / "result_paper.json")  # saved at once: the next fit takes longer
 
     attempts = []
     t0 = time.perf_counter()
@@ -140,7 +156,6 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
             break
     closed_seconds = time.perf_counter() - t0
 
-    paper.save(out / "result_paper.json")
     fitted = closed
     closed, ranges = _realized(fitted, plant_list, targets, T, delta, output)
     closed.save(out / "result.json")
@@ -148,7 +163,9 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
     rows_paper, curves_paper = evaluate(paper, plant_list, names, T, delta)
     switching = switching_run(closed, plant_list, targets, names, output=output)
 
+    written = ["result_paper.json", "result.json"]
     if plots:
+        written += ["impulse.png", "impulse_paper.png", "switching.png"]
         labels = [PLANT_LABELS[n] for n in names]
         impulse_grid_plot(out / "impulse.png", T, labels, curves_closed, rows_closed,
                           f"closed-loop fit, N = {closed.N}")
@@ -172,8 +189,7 @@ def run_demo(out, *, order=3, seed=0, restarts=16, maxiter=1500, z_max=5.0, delt
         "output": output,
         "switching": {k: v for k, v in switching.items() if k != "runs"},
         "seconds": time.perf_counter() - t_start,
-        "files": sorted({p.name for p in out.iterdir() if p.suffix in (".png", ".json")}
-                        | {"summary.json"}),
+        "files": sorted(written + ["summary.json"]),
     }
     atomic_write_text(out / "summary.json", dumps(summary))
     summary["out"] = str(out)

@@ -8,7 +8,7 @@ from ..adaptation import adapt
 from ..fitting import METHODS, fit
 from ..io import load_target
 from ..results import FitResult
-from .common import add_common_arguments, check_options, format_table, output_file
+from .common import add_common_arguments, check_options, emit, format_table, output_file
 
 
 def register(sub) -> None:
@@ -39,11 +39,13 @@ def register(sub) -> None:
 
 def run(args) -> int:
     check_options(args)
-    output_file(args.out, "--out")
+    output_file(args.out, "--out",
+                inputs=[("RESULT.json", args.result), ("TARGET.json", args.target)])
     result = FitResult.load(args.result)
     target = load_target(args.target)
     adapted = adapt(result, target, restarts=args.restarts, seed=args.seed,
                     progress=args.progress)
+    saved = [adapted.save(args.out)] if args.out else []  # before the joint fit
     joint = None
     if not args.no_joint:
         method = result.method if result.method in METHODS else "multistart"
@@ -51,9 +53,7 @@ def run(args) -> int:
                         seed=result.seed if result.seed is not None else 0, method=method,
                         z_max=result.z_max, progress=args.progress)
         joint = float(joint_fit.task_costs[-1])
-    print(report(adapted, joint))
-    if args.out:
-        print(f"saved {adapted.save(args.out)}")
+    emit(report(adapted, joint) + "".join(f"\nsaved {path}" for path in saved), saved)
     return 0
 
 

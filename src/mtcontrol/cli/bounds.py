@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from .._memory import check_bounds_memory, check_fit_memory
 from .._validation import check_positive_int
 from ..bounds import (
     impulse_lower_bound,
@@ -19,6 +20,8 @@ from .common import (
     add_common_arguments,
     add_target_arguments,
     check_options,
+    emit,
+    input_files,
     output_file,
     read_targets,
 )
@@ -76,9 +79,15 @@ def _theorem5(targets):
 
 def run(args) -> int:
     check_options(args)
-    output_file(args.json, "--json")
-    targets = read_targets(args)
+    output_file(args.json, "--json", inputs=input_files(args))
     check_positive_int("--order", args.order)
+
+    def check_sizes(state_sizes, m, p):
+        check_bounds_memory(state_sizes)
+        if args.fit:
+            check_fit_memory(state_sizes, args.order, m, p, 1, "multistart")
+
+    targets = read_targets(args, check_sizes)
     ub = upper_bound(targets, args.order)
     t4 = impulse_lower_bound(targets)
     t5 = _theorem5(targets)
@@ -109,10 +118,9 @@ def run(args) -> int:
                   "sharp_value": t5.sharp_value, "sharp_pair": t5.sharp_pair}}
     if args.fit:
         rows += _fit_rows(args, targets, ub, t5, record)
-    print(f"M = {ub.M} targets, controller order N = {ub.N}\n")
-    print(format_rows(rows))
-    if args.json:
-        print(f"\nsaved {write_json(args.json, record)}")
+    saved = [write_json(args.json, record)] if args.json else []
+    emit(f"M = {ub.M} targets, controller order N = {ub.N}\n\n{format_rows(rows)}"
+         + "".join(f"\n\nsaved {path}" for path in saved), saved)
     return 0
 
 

@@ -1,14 +1,20 @@
-"""Helpers shared by the subcommands: reading targets, output paths, printing tables."""
+"""Helpers shared by the subcommands: reading targets, output paths, printing."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 from .._serialize import check_output_dir, check_output_file
-from .._validation import check_positive_int, check_seed
-from ..io import load_targets
+from .._validation import check_positive_float, check_positive_int, check_seed
+from ..exceptions import MtcontrolError
+from ..io import read_target_objects, target_sizes, targets_from_objects
 from ..targets import as_targets, random_targets
+
+
+class StandardOutputError(MtcontrolError):
+    """Standard output cannot be written (a full disk, ``> /dev/full``)."""
 
 
 def add_target_arguments(parser) -> None:
@@ -53,25 +59,75 @@ def check_options(args) -> None:
             check_positive_int(f"--{name.replace('_', '-')}", value, minimum)
 
 
-def output_file(path, option: str):
-    """``path`` checked as a file a save can write (or ``None``); call before any work."""
-    return None if path is None else check_output_file(path, option)
+def output_file(path, option: str, inputs=()):
+    """``path`` checked as a file a save can write (or ``None``); call before any work.
+    ``inputs`` are ``(name, path)`` pairs of the files the command reads: the output
+    may not be one of them."""
+    return None if path is None else check_output_file(path, option, inputs=inputs)
 
 
-def output_dir(path, option: str):
-    """``path`` checked as a directory the command can write; call before any work."""
-    return check_output_dir(path, option)
+def max_memory(gib):
+    """``--max-memory`` in bytes for :func:`mtcontrol.fit` (``"auto"`` when not given)."""
+    if gib is None:
+        return "auto"
+    check_positive_float("--max-memory", gib, allow_inf=True)
+    return None if math.isinf(gib) else gib * 2.0 ** 30
 
 
-def read_targets(args):
+def input_files(args):
+    """``(name, path)`` of the targets file a command reads, if any (for
+    :func:`output_file`'s ``inputs``)."""
+    return [("TARGETS.json", args.targets)] if getattr(args, "targets", None) else []
+
+
+def output_dir(path, option: str, files=()):
+    """``path`` checked as a directory in which the command can write ``files`` (names);
+    call before any work."""
+    return check_output_dir(path, option, files=files)
+
+
+def read_targets(args, check_sizes=None):
+    """The targets of ``TARGETS.json`` or ``--random M``.  ``check_sizes(state_sizes,
+    inputs, outputs)`` (a memory guard) runs before the targets are built; its
+    ``state_sizes`` is a list, or ``{n: M}`` for random targets."""
     if (args.targets is None) == (args.random is None):
         raise ValueError("give either a TARGETS.json file or --random M (exactly one)")
     if args.random is not None:
         M = check_positive_int("--random", args.random)
         n = check_positive_int("--states", args.states)
         seed = check_seed("--target-seed", args.target_seed)
+        if check_sizes is not None:
+            check_sizes({n: M}, 1, 1)
         return as_targets(random_targets(M, n, seed=seed))
-    return load_targets(args.targets)
+    objects = read_target_objects(args.targets)
+    if check_sizes is not None:
+        check_sizes(*target_sizes(objects))
+    return targets_from_objects(objects, args.targets)
+
+
+def emit(text: str, saved=()) -> None:
+    """Print ``text`` on standard output, now (after any file was saved: results come
+    first).  A failure names standard output and the files ``saved``."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        files = ", ".join(str(p) for p in saved)
+        raise StandardOutputError(
+            f"cannot write to standard output ({exc.strerror or exc})"
+            + (f"; saved {files} before" if files else "")) from None
+
+
+def flush_stdout() -> None:
+    """Flush standard output (:func:`emit`'s errors)."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        raise StandardOutputError(f"cannot write to standard output ({exc.strerror or exc})"
+                                  ) from None
 
 
 def format_table(headers, rows) -> str:

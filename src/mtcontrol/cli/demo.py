@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from .._validation import check_positive_float, check_positive_int
-from ..demo import run_demo
+from .._validation import check_positive_float, check_positive_int, check_z_max
+from ..demo import FILES, run_demo
 from ..exceptions import InvalidInputError
 from ..realization import DEFAULT_OUTPUT
-from .common import add_common_arguments, format_table, output_dir
+from .common import add_common_arguments, emit, format_table, max_memory, output_dir
 
 
 def register(sub) -> None:
@@ -45,24 +46,30 @@ def register(sub) -> None:
                    help="trade loop error for dynamic range: among the fitted starts whose "
                         "closed-loop cost is within 1 + X of the best, keep the one with the "
                         "largest dynamic range; unset: the best cost")
+    p.add_argument("--max-memory", type=float, default=None, metavar="GIB",
+                   help="refuse fits whose estimated memory exceeds GIB gibibytes "
+                        "(default: the memory available; inf: no check)%(default).0s")
     add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    output_dir(args.out, "--out")
+    output_dir(args.out, "--out", files=FILES)
     for name in ("order", "restarts", "maxiter"):
         check_positive_int(f"--{name}", getattr(args, name))
-    for name in ("z_max", "delta", "horizon", "output"):
+    for name in ("delta", "horizon", "output"):
         check_positive_float(f"--{name.replace('_', '-')}", getattr(args, name))
+    check_z_max("--z-max", args.z_max)
+    memory_limit = max_memory(args.max_memory)
     if args.dynamic_range_slack is not None and not args.dynamic_range_slack >= 0:
         raise InvalidInputError("--dynamic-range-slack must be a number >= 0, got "
                                 f"{args.dynamic_range_slack!r}")
     summary = run_demo(args.out, order=args.order, seed=args.seed, restarts=args.restarts,
                        maxiter=args.maxiter, z_max=args.z_max, delta=args.delta,
                        horizon=args.horizon, progress=args.progress,
-                       output=args.output, dynamic_range_slack=args.dynamic_range_slack)
-    print(report(summary))
+                       output=args.output, dynamic_range_slack=args.dynamic_range_slack,
+                       max_memory=memory_limit)
+    emit(report(summary), [Path(args.out) / name for name in summary["files"]])
     return 0
 
 

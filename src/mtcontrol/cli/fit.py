@@ -7,7 +7,8 @@ import math
 import textwrap
 
 from .._defaults import Z_MAX
-from .._validation import check_positive_float
+from .._memory import check_fit_memory
+from .._validation import check_z_max
 from ..fitting import DEFAULT_METHOD, METHODS, fit
 from ..starts import budget_table
 from ..targets import h2_norm_squared
@@ -15,7 +16,10 @@ from .common import (
     add_common_arguments,
     add_target_arguments,
     check_options,
+    emit,
     format_table,
+    input_files,
+    max_memory,
     output_file,
     read_targets,
 )
@@ -69,26 +73,24 @@ def register(sub) -> None:
 
 def run(args) -> int:
     check_options(args)
-    output_file(args.out, "--out")
+    output_file(args.out, "--out", inputs=input_files(args))
     memory_limit = max_memory(args.max_memory)
-    targets = read_targets(args)
+    check_z_max("--z-max", args.z_max)
+
+    def check_sizes(state_sizes, m, p):
+        # Before the targets are built: a lower bound (one start) of the fit's needs.
+        check_fit_memory(state_sizes, args.order, m, p, args.restarts or 1, args.method,
+                         memory_limit)
+
+    targets = read_targets(args, check_sizes)
     result = fit(targets, args.order, seed=args.seed, method=args.method,
                  restarts=args.restarts, maxiter=args.maxiter,
                  weights=None if args.weights == "none" else args.weights,
                  z_max=args.z_max, progress=args.progress,
                  max_memory=memory_limit)
-    print(report(result))
-    if args.out:
-        print(f"saved {result.save(args.out)}")
+    saved = [result.save(args.out)] if args.out else []
+    emit(report(result) + "".join(f"\nsaved {path}" for path in saved), saved)
     return 0
-
-
-def max_memory(gib):
-    """``--max-memory`` in bytes for :func:`mtcontrol.fit` (``"auto"`` when not given)."""
-    if gib is None:
-        return "auto"
-    check_positive_float("--max-memory", gib, allow_inf=True)
-    return None if math.isinf(gib) else gib * 2.0 ** 30
 
 
 def report(result) -> str:

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 from .._dask import DASK_TIMEOUT, check_address
 from .._validation import check_positive_float
+from ..exceptions import InvalidInputError
 from ..experiments import (
     FIGURES,
     PAPER,
@@ -21,8 +21,8 @@ from ..experiments import (
 )
 from ..fitting import DEFAULT_METHOD, METHODS
 from ..plots import box_plot, mean_plot
-from ..sweep import run_sweep
-from .common import add_common_arguments, check_options, format_table, output_dir
+from ..sweep import CSV_NAME, JSONL_NAME, STORE_FILES, run_sweep
+from .common import add_common_arguments, check_options, emit, format_table, output_dir
 
 DESCRIPTION = """\
 Run the paper's random-target experiments and compare them with its numbers.
@@ -35,6 +35,11 @@ again after an interruption and only the missing fits run (an incomplete last li
 left by a kill is detected and redone). When the sweep completes, DIR gets
 results.jsonl and results.csv in canonical order, figN.png, and the tables are printed.
 Set and fit seeds derive from --seed (see mtcontrol.experiments)."""
+
+
+#: The protocol each grid option applies to, and what it sets.
+SIZES = ("fig4", "the numbers of targets M of fig4 and fig5")
+ORDERS = ("fig3", "the controller orders N of fig3")
 
 
 def register(sub) -> None:
@@ -81,13 +86,19 @@ def register(sub) -> None:
 
 def run(args) -> int:
     check_options(args)
-    out = output_dir(args.out, "--out")
+    figures = expand_figures(args.figure)
+    pngs = [] if args.no_plots else [f"{figure}.png" for figure in figures]
+    out = output_dir(args.out, "--out", files=[*STORE_FILES, *pngs])
     if args.scheduler is not None:
         check_address(args.scheduler)
     check_positive_float("--dask-timeout", args.dask_timeout)
-    figures = expand_figures(args.figure)
     if args.no_bound and "fig5" in figures:
         raise ValueError("fig5 plots the Theorem 3 bound: drop --no-bound")
+    for option, value, (protocol, what) in (("--sizes", args.sizes, SIZES),
+                                            ("--orders", args.orders, ORDERS)):
+        if value is not None and protocol not in {FIGURES[f] for f in figures}:
+            raise InvalidInputError(f"{option} sets {what}, and {args.figure} does not run "
+                                    f"it: drop {option} or run that figure")
     tasks = figure_tasks(figures, seed=args.seed, quick=args.quick, sets=args.sets,
                          sizes=args.sizes, orders=args.orders, n=args.states,
                          method=args.method, restarts=args.restarts, maxiter=args.maxiter,
@@ -96,20 +107,20 @@ def run(args) -> int:
     try:
         rows = run_sweep(tasks, out, workers=args.workers, scheduler=args.scheduler,
                          progress=args.progress, timeout=args.dask_timeout)
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: finished fits are saved in {out / 'results.jsonl'}; run the "
-              "same command again to resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        exc.add_note(f"finished fits are saved in {out / JSONL_NAME}; run the same command "
+                     "again to resume")
+        raise
     elapsed = time.perf_counter() - start
-    for figure in figures:
-        print(report(figure, rows_for(rows, [t for t in tasks
-                                              if t.experiment == FIGURES[figure]])))
-        print()
-        if not args.no_plots:
-            print(f"saved {plot(figure, rows, out / f'{figure}.png', args)}")
-            print()
-    print(f"{len(tasks)} fits in {out / 'results.jsonl'} (and results.csv); "
-          f"wall time {elapsed:.1f} s")
+    # Files first, then the tables: a failure to print loses nothing.
+    saved = [plot(figure, rows, out / png, args) for figure, png in zip(figures, pngs)]
+    texts = [report(figure, rows_for(rows, [t for t in tasks
+                                            if t.experiment == FIGURES[figure]]))
+             for figure in figures]
+    texts += [f"saved {path}" for path in saved]
+    texts.append(f"{len(tasks)} fits in {out / JSONL_NAME} (and {CSV_NAME}); "
+                 f"wall time {elapsed:.1f} s")
+    emit("\n\n".join(texts), [out / JSONL_NAME, *saved])
     return 0
 
 
