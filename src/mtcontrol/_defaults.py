@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
-__all__ = ["Z_MAX", "HURWITZ_MARGIN", "BLOWUP", "SIM_RTOL", "SIM_ATOL", "STIFF_METHOD"]
+__all__ = ["Z_MAX", "Z_MAX_LIMIT", "WEIGHT_LIMIT", "HURWITZ_MARGIN", "BLOWUP", "SIM_RTOL",
+           "SIM_ATOL", "STIFF_METHOD"]
 
 #: Bound on the pre-activations, ``|z_i| < Z_MAX``.  Larger ``z`` saturates ``D`` into
 #: 0/1 masks and makes ``x_eq = softplus(z)`` and the command offset ``C x_eq`` huge;
 #: 20 keeps ``D`` within 2e-9 of the ends of the open interval (0, 1).
 Z_MAX = 20.0
+
+#: Largest finite bound on the pre-activations a fit takes (beyond it use ``inf``):
+#: the coordinates scale ``z_max`` by about 14, and products of such numbers overflow
+#: float64 from about 1e154 on (as for the targets' entries).
+Z_MAX_LIMIT = 1e150
+
+#: Largest task weight a fit takes: the optimizers square weighted costs and their
+#: gradients, which overflow float64 from about 1e154 on.
+WEIGHT_LIMIT = 1e150
 
 #: A matrix whose spectral abscissa is above ``-HURWITZ_MARGIN`` counts as unstable.
 HURWITZ_MARGIN = 1e-9

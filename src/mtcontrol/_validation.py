@@ -10,9 +10,11 @@ from __future__ import annotations
 import math
 import numbers
 
+from ._defaults import WEIGHT_LIMIT, Z_MAX_LIMIT
 from .exceptions import InvalidInputError
 
-__all__ = ["check_positive_int", "check_seed", "check_positive_float", "check_choice"]
+__all__ = ["check_positive_int", "check_seed", "check_positive_float", "check_choice",
+           "check_z_max", "check_index", "check_times", "check_weights"]
 
 
 def check_positive_int(name: str, value, minimum: int = 1) -> int:
@@ -50,3 +52,57 @@ def check_choice(name: str, value, choices) -> str:
     if value not in choices:
         raise InvalidInputError(f"{name} must be one of {tuple(choices)}, got {value!r}")
     return value
+
+
+def check_z_max(name: str, value) -> float:
+    """A bound on the pre-activations: a positive number up to ``Z_MAX_LIMIT``, or inf."""
+    value = check_positive_float(name, value, allow_inf=True)
+    if math.isfinite(value) and value > Z_MAX_LIMIT:
+        raise InvalidInputError(f"{name} must be at most {Z_MAX_LIMIT:g} (or inf for no "
+                                f"bound), got {value:g}: larger bounds overflow float64")
+    return value
+
+
+def check_index(name: str, value, size: int, what: str) -> int:
+    """``value`` as an index ``0 <= value < size`` of one of ``size`` ``what``; integral
+    floats are accepted, ``1.7`` and ``-1`` are not."""
+    value = check_positive_int(name, value, minimum=0)
+    if value >= size:
+        raise InvalidInputError(f"{name} = {value} is out of range: there are {size} {what} "
+                                f"(0..{size - 1})")
+    return value
+
+
+def check_times(name: str, values, *, minimum_points: int = 2):
+    """``values`` as a list of finite floats ``>= 0``, strictly increasing, at least
+    ``minimum_points`` of them."""
+    try:
+        times = [float(t) for t in values]
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be a sequence of numbers") from None
+    if len(times) < minimum_points:
+        raise InvalidInputError(f"{name} must have at least {minimum_points} points, got "
+                                f"{len(times)}")
+    bad = [t for t in times if not math.isfinite(t) or t < 0]
+    if bad:
+        raise InvalidInputError(f"{name} must hold finite times >= 0, got {bad[0]!r}")
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise InvalidInputError(f"{name} must be strictly increasing")
+    return times
+
+
+def check_weights(weights) -> None:
+    """Task weights given as numbers: each finite, positive and at most
+    ``WEIGHT_LIMIT`` (``None`` and names such as ``"relative"`` pass; their own checks
+    come with the targets)."""
+    if weights is None or isinstance(weights, str):
+        return
+    try:
+        w = [float(x) for x in weights]
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"weights must be None, 'relative' or numbers, got "
+                                f"{weights!r}") from None
+    for i, x in enumerate(w):
+        if not (0 < x <= WEIGHT_LIMIT):
+            raise InvalidInputError(f"weights[{i}] = {x:g} must be a positive number at most "
+                                    f"{WEIGHT_LIMIT:g} (larger weighted costs overflow float64)")

@@ -41,9 +41,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ._defaults import Z_MAX
-from ._memory import check_fit_memory
+from ._memory import check_fit_memory, memory_limit
 from ._progress import progress_callback, status
-from ._validation import check_choice, check_positive_int, check_seed
+from ._validation import check_choice, check_positive_int, check_seed, check_weights, check_z_max
 from .activation import logit, sigmoid
 from .closed_loop_fit import fit_closed_loop
 from .exceptions import InvalidInputError
@@ -182,6 +182,16 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         restarts = check_positive_int("restarts", restarts)
     if maxiter is not None:
         maxiter = check_positive_int("maxiter", maxiter)
+    z_max = check_z_max("z_max", z_max)
+    memory_limit(max_memory)  # its value checked even where it is not used
+    check_weights(weights)
+    if plants is not None and method != DEFAULT_METHOD:
+        raise InvalidInputError(f"method={method!r} applies to open-loop fits: with plants= "
+                                "the closed-loop fit (mtcontrol.fit_closed_loop) runs")
+    if plants is not None and max_memory != "auto":  # its open-loop stage: a lower bound
+        ts = as_targets(targets)
+        check_fit_memory([t.n for t in ts], N, ts[0].m, ts[0].p, restarts or 8, method,
+                         max_memory)
     if plants is not None:
         return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter or 2000,
                                restarts=restarts or 8, weights=weights, z_max=z_max,
@@ -210,6 +220,9 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         x0 = random_starts(objective, restarts, rng)
     if inits:
         extra = np.vstack([initial_point(objective, i)[None] for i in inits])
+        nonfinite = np.flatnonzero(~np.all(np.isfinite(extra), axis=1))
+        if nonfinite.size:
+            raise InvalidInputError(f"init {int(nonfinite[0])} has NaN or inf entries")
         bad = np.flatnonzero(~np.isfinite(objective.evaluate(extra)[0]))
         if bad.size:
             raise InvalidInputError(f"init {int(bad[0])}: some -I + D_i W is not Hurwitz, so "

@@ -130,6 +130,9 @@ def check_parameters(W, B, C, D, targets):
     for name, arr in (("W", W), ("B", B), ("C", C), ("D", D)):
         if not np.all(np.isfinite(arr)):
             raise InvalidInputError(f"{name} has NaN or inf entries")
+    if np.any((D < 0) | (D > 1)):  # D_i = sigmoid(z_i), the slopes of the softplus
+        raise InvalidInputError(f"D must hold gains in [0, 1] (D = sigmoid(z)), got an entry "
+                                f"{float(D[(D < 0) | (D > 1)][0])!r}")
     return W, B, C, D
 
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ._validation import check_positive_float
+from ._validation import check_index, check_positive_float, check_positive_int, check_times
 from .exceptions import InvalidInputError
 from .loops import as_plants, feedback_loop, loops
 from .lti import impulse_response, spectral_abscissa, time_grid
@@ -200,10 +200,13 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
     >>> linear_range(r, [plants[n] for n in names]).output_peak  # doctest: +SKIP
     """
     tol = check_positive_float("tol", tol)
-    if not ratio > 1:
-        raise InvalidInputError(f"ratio must be > 1, got {ratio!r}")
+    if not (isinstance(ratio, (int, float)) and 1 < ratio < math.inf):
+        raise InvalidInputError(f"ratio must be a finite number > 1, got {ratio!r}")
+    tries = check_positive_int("tries", tries)
+    excursion = check_positive_float("excursion", excursion)
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
-    T = time_grid(np.linspace(0.0, 10.0, 1001) if T is None else T)
+    input = check_index("input", input, P[0].B.shape[1], "plant inputs")
+    T = time_grid(np.linspace(0.0, 10.0, 1001) if T is None else check_times("T", T))
     M = result.M
     out = {k: np.zeros(M) for k in ("impulse", "output_peak", "state_output")}
     out["error"] = np.full(M, math.inf)
@@ -274,18 +277,20 @@ def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAUL
     >>> usable.info["realization"]["scale"]                           # doctest: +SKIP
     """
     output = check_positive_float("output", output)
-    if not margin >= 1:
-        raise InvalidInputError(f"margin must be >= 1, got {margin!r}")
+    if not (isinstance(margin, (int, float)) and 1 <= margin < math.inf):
+        raise InvalidInputError(f"margin must be a finite number >= 1, got {margin!r}")
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
-    T = time_grid(np.linspace(0.0, 10.0, 1001) if T is None else T)
+    controllers = list(controllers)
+    if len(controllers) != result.M:  # before the linear range, which takes minutes
+        raise InvalidInputError(f"need one controller per task: got {len(controllers)} for "
+                                f"{result.M} tasks")
+    input = check_index("input", input, P[0].B.shape[1], "plant inputs")
+    T = time_grid(np.linspace(0.0, 10.0, 1001) if T is None else check_times("T", T))
     lr = ranges if ranges is not None else linear_range(result, P, tol=tol, T=T, input=input)
     bad = [i for i in range(result.M) if not lr.impulse[i] > 0]
     if bad:
         raise InvalidInputError(f"task {bad[0]}: its neural loop is unstable or never within "
                                 f"{tol:g} of its linearization; no rescaling helps")
-    if len(controllers) != result.M:
-        raise InvalidInputError(f"need one controller per task: got {len(controllers)} for "
-                                f"{result.M} tasks")
     peaks = np.array([np.max(np.abs(impulse_response(feedback_loop(Pi, K), T, input=input)))
                       for Pi, K in zip(P, controllers)])
     required = output / peaks

@@ -20,6 +20,7 @@ import scipy.linalg
 
 from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
 from ._deprecation import forward
+from ._validation import check_index, check_positive_float, check_positive_int, check_times
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError
@@ -28,7 +29,7 @@ from .lti import time_grid
 from .targets import Plant, as_plant
 
 __all__ = ["nonlinear_impulse_response", "pre_activation_peak", "SwitchingRun",
-           "simulate_segments"]
+           "simulate_segments", "check_segments"]
 
 
 def _blowup_event(n_p, limit):
@@ -89,9 +90,11 @@ def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e
         If the integrator fails for another reason.
     """
     P = as_plant(plant)
-    T = time_grid(T)
+    T = time_grid(check_times("T", T))
     if not (size > 0 and np.isfinite(size)):
         raise InvalidInputError(f"size must be a positive finite number, got {size!r}")
+    input = check_index("input", input, P.B.shape[1], "plant inputs")
+    check_positive_float("blowup", blowup)
     d = np.asarray(d, dtype=float)
     if x_eq is None:
         x_eq = neural.equilibrium(d)
@@ -182,6 +185,26 @@ def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0) -> fl
         x = E @ x if E is not None else scipy.linalg.expm(A * T[k]) @ B
         peak = max(peak, float(np.max(np.abs(neural.W @ x[n_p:]))))
     return peak
+
+
+def check_segments(tasks, switch_times, t_end, M: int):
+    """``(tasks, switch_times, t_end)`` of a switching run, checked: one task index
+    ``0 <= k < M`` per segment (integers: ``1.7`` is refused), finite switch times
+    increasing inside ``(0, t_end)``, a finite ``t_end > 0``."""
+    t_end = check_positive_float("t_end", t_end)
+    try:
+        switch_times = np.asarray(switch_times, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InvalidInputError("switch_times must be a sequence of numbers") from None
+    tasks = [check_index(f"tasks[{i}]", k, M, "tasks") for i, k in enumerate(tasks)]
+    if len(tasks) != switch_times.size + 1:
+        raise InvalidInputError(f"need len(switch_times) + 1 = {switch_times.size + 1} tasks, "
+                                f"got {len(tasks)}")
+    edges = np.concatenate([[0.0], switch_times, [t_end]])
+    if not np.all(np.isfinite(switch_times)) or np.any(np.diff(edges) <= 0):
+        raise InvalidInputError(f"switch_times must be finite, increasing and inside (0, "
+                                f"t_end = {t_end:g}), got {switch_times.tolist()}")
+    return tasks, switch_times, t_end
 
 
 @dataclass
@@ -303,17 +326,11 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
     if len(sizes) != 1:
         raise InvalidInputError(f"plants of different state sizes {sorted(sizes)}: the plant state "
                          "cannot be carried over a switch")
-    switch_times = np.asarray(switch_times, dtype=float).reshape(-1)
-    tasks = [int(k) for k in tasks]
-    if len(tasks) != switch_times.size + 1:
-        raise InvalidInputError(f"need len(switch_times) + 1 = {switch_times.size + 1} tasks, got "
-                         f"{len(tasks)}")
-    bad = [k for k in tasks if not 0 <= k < M]
-    if bad:
-        raise InvalidInputError(f"task index {bad[0]} out of range for {M} tasks")
-    edges = np.concatenate([[0.0], switch_times, [float(t_end)]])
-    if np.any(np.diff(edges) <= 0):
-        raise InvalidInputError("switch_times must be increasing and inside (0, t_end)")
+    tasks, switch_times, t_end = check_segments(tasks, switch_times, t_end, M)
+    input = check_index("input", input, plants[0].B.shape[1], "plant inputs")
+    points = check_positive_int("points", points, minimum=2)
+    blowup = check_positive_float("blowup", blowup)
+    edges = np.concatenate([[0.0], switch_times, [t_end]])
     x_eq = (np.array([neural.equilibrium(d) for d in biases]) if x_eq is None
             else np.asarray(x_eq, dtype=float).reshape(M, neural.N))
     n_p = plants[0].A.shape[0]

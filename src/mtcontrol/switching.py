@@ -30,13 +30,13 @@ import warnings
 import numpy as np
 
 from ._defaults import BLOWUP
-from ._validation import check_choice
+from ._validation import check_choice, check_index, check_positive_float, check_positive_int
 from .activation import sigmoid
 from .controller import NeuralController
 from .exceptions import InvalidInputError, UnsafeSwitchWarning
 from .loops import as_plants, neural_loop
 from .lti import spectral_abscissa
-from .simulation import SwitchingRun, pre_activation_peak, simulate_segments
+from .simulation import SwitchingRun, check_segments, pre_activation_peak, simulate_segments
 
 __all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "EXCURSION", "transition_risks",
            "simulate_switching", "tracking"]
@@ -110,6 +110,8 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
     >>> risks[1]["unsafe"]["bias"]                                        # doctest: +SKIP
     """
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
+    tasks = [check_index(f"tasks[{i}]", k, result.M, "tasks") for i, k in enumerate(tasks)]
+    input = check_index("input", input, P[0].B.shape[1], "plant inputs")
     c, z, x_eq = result.controller, result.pre_activation, result.x_eq
     T = np.linspace(0.0, 10.0, 1001)
     out = []
@@ -233,10 +235,11 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     if not (np.isfinite(impulse) and impulse >= 0):
         raise InvalidInputError(f"impulse must be a finite number >= 0, got {impulse!r}")
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
-    bad = [k for k in tasks if not 0 <= int(k) < result.M]
-    if bad:
-        raise InvalidInputError(f"task index {bad[0]} out of range for {result.M} tasks")
-    tasks = [int(k) for k in tasks]
+    tasks, switch_times, t_end = check_segments(tasks, switch_times, t_end, result.M)
+    input = check_index("input", input, P[0].B.shape[1], "plant inputs")
+    points = check_positive_int("points", points, minimum=2)
+    if blowup is not None:
+        blowup = check_positive_float("blowup", blowup)
     risks = transition_risks(result, P, tasks, impulse=impulse, input=input, ranges=ranges)
     if warn:
         for r in risks:
