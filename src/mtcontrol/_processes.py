@@ -196,9 +196,9 @@ SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP"
 
 @contextlib.contextmanager
 def interruptions(*, exiting: bool = False):
-    """While active (main thread only): SIGINT, SIGTERM and SIGHUP raise
-    :class:`Interrupted`; once one did, further ones are ignored, so a second Ctrl-C
-    cannot cut the cleanup short.  A signal ignored when this starts (``nohup``, a
+    """While active (in the main thread; elsewhere it does nothing): SIGINT, SIGTERM and
+    SIGHUP raise :class:`Interrupted`; once one did, further ones are ignored, so a
+    second Ctrl-C cannot cut the cleanup short.  A signal ignored when this starts (``nohup``, a
     background job's SIGINT) stays ignored.  With ``exiting`` (a program about to exit)
     they stay ignored after an interruption, through the interpreter's own exit.
     Yields the list of signals received."""
@@ -211,9 +211,10 @@ def interruptions(*, exiting: bool = False):
         received.append(signum)
 
     old = {}
-    for signum in SIGNALS:
-        if signal.getsignal(signum) is not signal.SIG_IGN:
-            old[signum] = signal.signal(signum, handler)
+    if threading.current_thread() is threading.main_thread():  # elsewhere: no handlers
+        for signum in SIGNALS:
+            if signal.getsignal(signum) is not signal.SIG_IGN:
+                old[signum] = signal.signal(signum, handler)
     try:
         yield received
     finally:

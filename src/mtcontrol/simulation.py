@@ -176,8 +176,9 @@ def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0) -> fl
     within ``delta`` of its linearization's operating point (to first order).
     """
     loop = neural_loop(plant, neural, D=D)
-    T = time_grid(T)
+    T = time_grid(check_times("T", T))
     n_p = as_plant(plant).A.shape[0]
+    input = check_index("input", input, np.asarray(loop.B).shape[1], "plant inputs")
     A, B = np.asarray(loop.A), np.asarray(loop.B)[:, input]
     E = scipy.linalg.expm(A * (T[1] - T[0])) if np.allclose(np.diff(T), T[1] - T[0]) else None
     x, peak = B.copy(), 0.0
