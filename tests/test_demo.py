@@ -9,7 +9,7 @@ import scipy.integrate
 
 from mtcontrol.cli import main
 from mtcontrol.cli.demo import report
-from mtcontrol.demo import run_demo
+from mtcontrol.demo import FILES, run_demo
 from mtcontrol.plants import PLANT_NAMES, benchmark_plants
 from mtcontrol.results import FitResult
 
@@ -19,6 +19,9 @@ def demo(tmp_path_factory):
     """One run of the demo at its default budget and seed (about 15-25 s), shared by
     every test of this module that needs it."""
     out = tmp_path_factory.mktemp("demo")
+    # A user's own files in the folder: the demo neither lists nor touches them.
+    (out / "notes.json").write_text('{"mine": true}')
+    (out / "photo.png").write_bytes(b"not the demo's")
     return out, run_demo(out)
 
 
@@ -50,6 +53,16 @@ def test_demo_writes_every_file(demo):
     saved = json.loads((out / "summary.json").read_text())
     assert saved["plants"] == list(PLANT_NAMES)
     assert saved["order_used"] == summary["order_used"]
+
+
+@pytest.mark.slow
+def test_demo_lists_only_the_files_it_wrote(demo):
+    out, summary = demo
+    assert summary["files"] == sorted(FILES)
+    assert json.loads((out / "summary.json").read_text())["files"] == sorted(FILES)
+    assert f"Wrote {', '.join(sorted(FILES))} to {out}" in report(summary)
+    assert (out / "notes.json").read_text() == '{"mine": true}'
+    assert (out / "photo.png").read_bytes() == b"not the demo's"
 
 
 @pytest.mark.slow
