@@ -22,7 +22,16 @@ from .objective import evaluate_cost
 from .targets import as_target, as_targets, h2_norm_squared
 
 __all__ = ["fit_fields", "check_fit_result", "adapt_fields", "check_adapt_result",
-           "COST_RTOL", "COST_ERROR_FACTOR"]
+           "COST_RTOL", "COST_ERROR_FACTOR", "STATUS_MESSAGES"]
+
+#: ``status`` codes of the results (:mod:`mtcontrol.results`).
+STATUS_MESSAGES = {
+    0: "converged: gradient or relative cost decrease below tolerance",
+    1: "not converged: maxiter reached or the line search could not decrease the cost",
+    2: "no start could be brought to a controller that stabilizes every loop",
+    3: "no start is feasible (no pre-activation tried makes -I + D W Hurwitz)",
+    4: "no improvement over the trivial controller C = 0: the fit stopped at its cost",
+}
 
 #: Relative tolerance of the recomputed costs.  Files are written from the accurate path
 #: (:func:`mtcontrol.h2.h2_error`), which another machine reproduces to its last few
@@ -41,14 +50,23 @@ def _get(data, name):
     return data[name]
 
 
+def _entry(v, allow_nan) -> bool:
+    if isinstance(v, str):  # how non-finite numbers are written (mtcontrol._serialize)
+        return allow_nan and v in ("nan", "inf", "-inf")
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
 def _matrix(data, name, shape=None, *, ndim=2, allow_nan=False):
     value = _get(data, name)
-    arr = np.array(value, dtype=object) if isinstance(value, list) else None
+    try:
+        arr = np.array(value, dtype=object) if isinstance(value, list) else None
+    except ValueError:  # ragged
+        arr = None
     if arr is None or arr.ndim != ndim or arr.size == 0 or not all(
-            isinstance(v, numbers.Real) and not isinstance(v, bool) for v in arr.flat):
+            _entry(v, allow_nan) for v in arr.flat):
         raise InvalidInputError(f"field {name!r} must be a {ndim}-D list of numbers"
                                 + (f" of shape {shape}" if shape else ""))
-    arr = arr.astype(float)
+    arr = np.array([as_float(v, f"field {name!r}") for v in arr.flat]).reshape(arr.shape)
     if shape is not None and arr.shape != shape:
         raise InvalidInputError(f"field {name!r} has shape {arr.shape}, expected {shape}")
     if not allow_nan and not np.all(np.isfinite(arr)):
@@ -99,9 +117,19 @@ def _z_max(data):
 
 
 def _status(data):
-    if "status" in data:
-        return _int(data, "status")
-    return 0 if _bool(data, "success") else 1
+    """The ``status`` code (from ``success`` in files without one), checked against
+    :data:`STATUS_MESSAGES` and against ``success`` (true exactly for status 0)."""
+    success = _bool(data, "success")
+    if "status" not in data:
+        return 0 if success else 1
+    status = _int(data, "status")
+    if status not in STATUS_MESSAGES:
+        raise InvalidInputError(f"field 'status' = {status} is not a status code "
+                                f"({', '.join(map(str, STATUS_MESSAGES))})")
+    if success != (status == 0):
+        raise InvalidInputError(f"field 'success' = {str(success).lower()} contradicts field "
+                                f"'status' = {status} (success is true exactly for status 0)")
+    return status
 
 
 def _controller_fields(data):

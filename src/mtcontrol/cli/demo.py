@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from .._validation import check_gain_penalty, check_positive_float, check_positive_int
-from ..demo import run_demo
+from .._validation import (
+    check_gain_penalty,
+    check_positive_float,
+    check_positive_int,
+    check_z_max,
+)
+from ..demo import FILES, run_demo
 from ..exceptions import InvalidInputError
 from ..realization import DEFAULT_OUTPUT
-from .common import add_common_arguments, format_table, output_dir
+from .common import add_common_arguments, emit, format_table, max_memory, output_dir
 
 
 def register(sub) -> None:
@@ -49,18 +55,23 @@ def register(sub) -> None:
                    help="trade loop error for dynamic range: among the fitted starts whose "
                         "closed-loop cost is within 1 + X of the best, keep the one with the "
                         "largest dynamic range; unset: the best cost")
+    p.add_argument("--max-memory", type=float, default=None, metavar="GIB",
+                   help="refuse fits whose estimated memory exceeds GIB gibibytes "
+                        "(default: the memory available; inf: no check)%(default).0s")
     add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    output_dir(args.out, "--out")
+    output_dir(args.out, "--out", files=FILES)
     for name in ("order", "restarts", "maxiter"):
         if hasattr(args, name):
             check_positive_int(f"--{name}", getattr(args, name))
     check_gain_penalty(args.gain_penalty, "--gain-penalty")
-    for name in ("z_max", "delta", "horizon", "output"):
+    for name in ("delta", "horizon", "output"):
         check_positive_float(f"--{name.replace('_', '-')}", getattr(args, name))
+    check_z_max("--z-max", args.z_max)
+    memory_limit = max_memory(args.max_memory)
     if args.dynamic_range_slack is not None and not args.dynamic_range_slack >= 0:
         raise InvalidInputError("--dynamic-range-slack must be a number >= 0, got "
                                 f"{args.dynamic_range_slack!r}")
@@ -69,8 +80,9 @@ def run(args) -> int:
                        maxiter=getattr(args, "maxiter", None), z_max=args.z_max,
                        gain_penalty=args.gain_penalty, delta=args.delta,
                        horizon=args.horizon, progress=args.progress,
-                       output=args.output, dynamic_range_slack=args.dynamic_range_slack)
-    print(report(summary))
+                       output=args.output, dynamic_range_slack=args.dynamic_range_slack,
+                       max_memory=memory_limit)
+    emit(report(summary), [Path(args.out) / name for name in summary["files"]])
     return 0
 
 
