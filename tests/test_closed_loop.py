@@ -322,9 +322,9 @@ def test_fit_closed_loop_bounds_pre_activations_and_is_deterministic():
         assert_status_contract(r)
         assert_closed_loop_info_is_the_loops(r, plants)
         if r.info["closed_loop_stable"]:
-            # The kept run is the best of the stabilized, refined starts.
+            # The kept run is the best of the verified candidates, on the accurate path.
             assert r.status in (0, 1) and r.info["stabilized_starts"] >= 1
-            assert r.info["closed_loop_cost"] == pytest.approx(min(r.info["start_costs"]),
+            assert r.info["closed_loop_cost"] == pytest.approx(min(r.info["verified_costs"]),
                                                                rel=1e-9)
         else:
             assert r.status == 2 and "NOT all" in r.message

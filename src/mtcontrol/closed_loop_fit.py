@@ -45,7 +45,7 @@ from .activation import sigmoid
 from .closed_loop_objective import ClosedLoopObjective
 from .controller import NeuralController
 from .exceptions import InvalidInputError
-from .loops import dynamic_range_estimate, loop_errors
+from .loops import conditioning, dynamic_range_estimate, loop_errors
 from .multitask_objective import MultiTaskObjective
 from .optimize import batch_bfgs, batch_trust_region, halving_schedule
 from .results import STATUS_MESSAGES, FitResult
@@ -59,10 +59,11 @@ VERIFIED = 4
 
 #: The polishing continuation: the conditioning weight falls by this factor a stage,
 #: to ``POLISH_FLOOR`` times the search's, then to the requested ``gain_penalty``; each
-#: stage runs the trust region for ``POLISH_ITER`` iterations.
+#: stage runs the trust region for ``POLISH_ITER`` iterations, the last one for the
+#: closed-loop budget's ``maxiter``.
 POLISH_FACTOR = 10 ** 0.5
 POLISH_FLOOR = 1e-2
-POLISH_ITER = 600
+POLISH_ITER = 300
 
 
 def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, callback):
@@ -128,16 +129,18 @@ def penalty_schedule(search, final):
     return weights + [final]
 
 
-def _polish(objective, X, schedule, callback):
+def _polish(objective, X, schedule, maxiter, callback):
     """The candidates ``X`` refined stage by stage with the conditioning weight relaxed
-    along ``schedule``: the search's weight finds a well-conditioned basin, relaxing it
-    fits the loops better within that basin (measured: the demo's loop errors fall
-    fourfold while ``||W||`` grows by half)."""
-    for weight in schedule:
+    along ``schedule`` (:data:`POLISH_ITER` iterations a stage, ``maxiter`` the last):
+    the search's weight finds a well-conditioned basin, relaxing it fits the loops
+    better within that basin (measured: the demo's loop errors fall fourfold while
+    ``||W||`` grows by half)."""
+    for k, weight in enumerate(schedule):
         stage = objective.with_gain_penalty(weight)
-        run = batch_trust_region(stage, X, maxiter=POLISH_ITER, hessian_every=50,
-                                 scaled=True, arrow=stage.arrow, normalize=stage.normalize,
-                                 callback=callback)
+        last = k == len(schedule) - 1
+        run = batch_trust_region(stage, X, maxiter=maxiter if last else POLISH_ITER,
+                                 hessian_every=50, scaled=True, arrow=stage.arrow,
+                                 normalize=stage.normalize, callback=callback)
         X = run.x
     return run
 
@@ -291,7 +294,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
             finite = np.flatnonzero(np.isfinite(run.cost))
             candidates = finite[np.argsort(run.cost[finite], kind="stable")][:VERIFIED]
             if schedule and candidates.size:
-                run = _polish(objective, run.x[candidates], schedule, callback)
+                run = _polish(objective, run.x[candidates], schedule, maxiter, callback)
             elif candidates.size:
                 run = replace(run, x=run.x[candidates], cost=run.cost[candidates],
                               nit=run.nit[candidates], converged=run.converged[candidates])
@@ -341,10 +344,11 @@ def _select_dynamic_range(objective, X, costs, slack):
 def closed_loop_info(result: FitResult, objective: ClosedLoopObjective) -> dict:
     """Closed-loop diagnostics of a fit (recorded in ``FitResult.info``): the loop errors
     of :func:`mtcontrol.loop_errors` (the accurate path), their weighted sum, the
-    weights and the plants."""
+    weights, the network's :func:`~mtcontrol.loops.conditioning` and the plants."""
     errs = loop_errors(result, objective.plants)
     errors = np.asarray(errs["errors"], dtype=float)
     return {
+        "conditioning": conditioning(result, objective.plants),
         "objective": "closed-loop",
         "closed_loop_cost": float(objective.weights @ errors),
         "closed_loop_errors": errors.tolist(),

@@ -23,7 +23,8 @@ by its bias alone.  The demo
 5. runs the switching experiment pendulum -> bicycle -> pendulum with friction (5 s
    each, plant state carried over, an impulse at the start of each segment sized so
    that the first desired segment peaks at ``output``) with every mechanism of
-   :mod:`mtcontrol.switching`: bumpless transfer (the default) and the bare bias
+   :mod:`mtcontrol.switching`: the state mapped to the new task (the default),
+   bumpless transfer and the bare bias
    switch;
 6. writes ``impulse.png`` (closed-loop fit), ``impulse_paper.png`` (paper objective),
    ``switching.png``, ``result.json`` (the realized closed-loop fit's FitResult),

@@ -248,6 +248,10 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         info["gain_penalty"] = objective.gain_penalty
     # The network is returned in its balanced realization (the same linearizations).
     theta = objective.normalize(x_best_all[best])
+    W, B, C, _ = objective.unpack(theta)
+    # Its size; the per-loop figures need plants (mtcontrol.loops.conditioning).
+    info["conditioning"] = {"W_norm": float(np.linalg.norm(W)),
+                            "gain": float(objective.coordinates.gain(W, B, C)[0])}
     return FitResult.from_objective(objective, theta, method=method, seed=seed,
                                     converged=bool(run.converged[best]),
                                     nit=int(run.nit[best]), history=run.history,

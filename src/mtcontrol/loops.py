@@ -29,7 +29,8 @@ from .lti import spectral_abscissa
 from .targets import Plant, Target, as_plant
 
 __all__ = ["as_plants", "as_controller", "loop_matrices", "feedback_loop", "neural_loop",
-           "loops", "loop_errors", "dynamic_range_estimate"]
+           "loops", "loop_errors", "dynamic_range_estimate", "conditioning",
+           "LINEAR_EXCURSION", "ACCURACY"]
 
 
 def as_plants(plants, M=None, *, m=None, p=None) -> list[Plant]:
@@ -211,6 +212,26 @@ def loop_errors(result, plants) -> dict:
             "stable": bool(np.all(np.array(abscissa) < 0))}
 
 
+def _loop_peaks(plant, neural: NeuralController, D, T):
+    """Peaks of the linearized loop over the uniform grid ``T``: of the plant output
+    ``y`` and the pre-activation excursion ``|W dx|`` per unit plant-input impulse, and
+    of ``y`` per unit perturbation of each controller state (N,); None if unstable."""
+    loop = neural_loop(plant, neural, D=np.asarray(D, dtype=float))
+    A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
+    if spectral_abscissa(loop) >= 0:
+        return None
+    n_p, N = A.shape[0] - neural.N, neural.N
+    E = scipy.linalg.expm(A * (T[1] - T[0]))
+    X = np.hstack([B[:, :1], np.vstack([np.zeros((n_p, N)), np.eye(N)])])
+    y, z, y_state = np.max(np.abs(C @ X[:, :1])), 0.0, np.max(np.abs(C @ X[:, 1:]), axis=0)
+    for _ in range(1, len(T)):
+        X = E @ X
+        y = max(y, float(np.max(np.abs(C @ X[:, :1]))))
+        z = max(z, float(np.max(np.abs(neural.W @ X[n_p:, :1]))))
+        y_state = np.maximum(y_state, np.max(np.abs(C @ X[:, 1:]), axis=0))
+    return y, z, y_state
+
+
 def dynamic_range_estimate(plant, neural: NeuralController, D, T) -> float:
     """A linear estimate of a loop's dynamic range (:func:`mtcontrol.linear_range`).
 
@@ -224,7 +245,9 @@ def dynamic_range_estimate(plant, neural: NeuralController, D, T) -> float:
     Parameters
     ----------
     plant : control.StateSpace or (A, B, C)
+        The plant.
     neural : NeuralController
+        The network.
     D : (N,) array_like
         The task's gains.
     T : 1-D array
@@ -245,17 +268,63 @@ def dynamic_range_estimate(plant, neural: NeuralController, D, T) -> float:
     ...                        np.linspace(0, 10, 1001)) > 0
     True
     """
-    loop = neural_loop(plant, neural, D=np.asarray(D, dtype=float))
-    A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
-    if spectral_abscissa(loop) >= 0:
+    peaks = _loop_peaks(plant, neural, D, T)
+    if peaks is None:
         return 0.0
-    n_p, N = A.shape[0] - neural.N, neural.N
-    E = scipy.linalg.expm(A * (T[1] - T[0]))
-    X = np.hstack([B[:, :1], np.vstack([np.zeros((n_p, N)), np.eye(N)])])
-    y, z, y_state = np.max(np.abs(C @ X[:, :1])), 0.0, np.max(np.abs(C @ X[:, 1:]))
-    for _ in range(1, len(T)):
-        X = E @ X
-        y = max(y, float(np.max(np.abs(C @ X[:, :1]))))
-        z = max(z, float(np.max(np.abs(neural.W @ X[n_p:, :1]))))
-        y_state = max(y_state, float(np.max(np.abs(C @ X[:, 1:]))))
-    return y / (z * y_state) if z > 0 and y_state > 0 else 0.0
+    y, z, y_state = peaks
+    worst = float(np.max(y_state))
+    return y / (z * worst) if z > 0 and worst > 0 else 0.0
+
+
+#: The pre-activation excursion at which a Fig. 2 loop leaves 1% of its linearization
+#: (measured, :func:`mtcontrol.linear_range`), and the accuracy the digits of
+#: :func:`conditioning` are counted for.
+LINEAR_EXCURSION = 3e-3
+ACCURACY = 1e-2
+
+
+def conditioning(result, plants, T=None) -> dict:
+    """How well conditioned a fitted network is, from its linearized loops.
+
+    Per loop: the pre-activation excursion per unit plant output (``peak |W dx| /
+    peak |y|`` for an impulse at the plant input), and an estimate of the significant
+    digits the network's absolute state must carry: the state rounds to relative
+    precision ``u``, so controller state ``k`` (near ``x_eq,k``) moves the plant
+    output by up to ``u x_eq,k peak|y_state,k|``, against the largest output the loop
+    carries linearly, ``LINEAR_EXCURSION / excursion``; the digits are
+    ``log10(max_k x_eq,k peak|y_state,k| excursion / (LINEAR_EXCURSION ACCURACY))``.
+    :func:`mtcontrol.linear_range` measures the same by simulation.
+
+    Parameters
+    ----------
+    result : FitResult
+        A fit.
+    plants : sequence or dict of control.StateSpace or (A, B, C)
+        One plant per task.
+    T : 1-D array, optional
+        Uniform time grid (default 0-10 s, 501 points).
+
+    Returns
+    -------
+    dict
+        ``W_norm`` (``||W||_F``), ``gain`` (``||W||^2 + ||B||^2 + ||C||^2``), and the
+        lists ``excursion_per_output`` and ``state_digits`` (``inf`` for an unstable
+        loop).
+    """
+    T = np.linspace(0.0, 10.0, 501) if T is None else np.asarray(T, dtype=float)
+    c = result.controller
+    excursion, digits = [], []
+    for i, P in enumerate(as_plants(plants, result.M)):
+        peaks = _loop_peaks(P, c, result.D[i], T)
+        if peaks is None or not peaks[0] > 0:
+            excursion.append(np.inf)
+            digits.append(np.inf)
+            continue
+        y, z, y_state = peaks
+        excursion.append(z / y)
+        worst = float(np.max(result.x_eq[i] * y_state))
+        digits.append(float(np.log10(max(worst * (z / y) / (LINEAR_EXCURSION * ACCURACY),
+                                         1.0))))
+    return {"W_norm": float(np.linalg.norm(c.W)),
+            "gain": float(np.sum(c.W ** 2) + np.sum(c.B ** 2) + np.sum(c.C ** 2)),
+            "excursion_per_output": excursion, "state_digits": digits}

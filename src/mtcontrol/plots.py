@@ -174,7 +174,7 @@ def impulse_grid_plot(path, T, labels, curves, rows, title) -> Figure:
 
 def switching_plot(path, sw, labels, N) -> Figure:
     """Plant output over the switching run (rad): the desired switched loop, the
-    designed mechanism (bumpless transfer) and the bare bias switch, with the switch
+    switching mechanisms of :mod:`mtcontrol.switching`, with the switch
     instants and the plant names (``labels``, one per segment) marked; a diverging
     run leaves the axes, annotated.  ``sw`` is :func:`mtcontrol.demo.switching_run`'s
     dict."""
@@ -185,7 +185,8 @@ def switching_plot(path, sw, labels, N) -> Figure:
     first = next(iter(runs.values()))
     y_d = first.y_desired[:, 0]
     ax.plot(first.t_desired, y_d, color=BLUE, lw=2.4, label="desired controllers (switched)")
-    styles = {"transfer": (RED, "-", "bias + bumpless state transfer (default)"),
+    styles = {"matched": (RED, "-", "bias + state mapped to the new task (default)"),
+              "transfer": ("#2ca02c", "-.", "bias + bumpless state transfer"),
               "bias": ("k", "--", "bias alone, state kept (paper)")}
     lo, hi = np.min(y_d), np.max(y_d)
     for mechanism, run in runs.items():

@@ -238,7 +238,8 @@ class SwitchingRun:
         stops there), or None.
     mechanism : str
         How the controller switched (``"bias"``: bias alone, state kept; ``"transfer"``:
-        bias and bumpless state transfer).
+        bias and bumpless state transfer; ``"matched"``: bias and the state mapped to the
+        new task).
     risks : list of dict
         What was known about each transition before the run
         (:func:`mtcontrol.switching.transition_risks`).
@@ -261,7 +262,8 @@ class SwitchingRun:
 def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
                       *, impulse=0.0, input=0, controllers=None, points=400,
                       rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
-                      method=STIFF_METHOD, transfer=False, x_eq=None) -> SwitchingRun:
+                      method=STIFF_METHOD, transfer=False, x_eq=None,
+                      state_map=None) -> SwitchingRun:
     """One run in which the plant changes at given instants and the controller switches
     only its bias.
 
@@ -313,6 +315,10 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
     x_eq : (M, N) array_like, optional
         The tasks' equilibria (default: solved for from ``biases``; pass a fit's own
         ``x_eq`` when an equilibrium may not be unique).
+    state_map : callable, optional
+        With ``transfer``: ``state_map(i, j, dx)`` is the deviation the network starts
+        task ``j`` with when it leaves task ``i`` with deviation ``dx`` (default: ``dx``
+        itself; :func:`mtcontrol.switching.matched_state_maps`).
 
     Returns
     -------
@@ -347,7 +353,10 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
         # C dx never sees the rounding of x_eq.  Bumpless transfer keeps the deviation
         # itself; the bare bias switch keeps x, whose deviation from the new
         # equilibrium is then x - x_eq[task].
-        dx0 = dx if (transfer and k) else x - x_eq[task]
+        if transfer and k:
+            dx0 = dx if state_map is None else state_map(tasks[k - 1], task, dx)
+        else:
+            dx0 = x - x_eq[task]
         s0 = np.concatenate([x_p, dx0])
         sol = _integrate(P, neural, z_eq[task], s0, (edges[k], edges[k + 1]),
                          np.linspace(edges[k], edges[k + 1], points), rtol=rtol, atol=atol,
@@ -369,7 +378,8 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
         x = dx + x_eq[task]
     run = SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
                        np.concatenate(seg), switch_times, tasks, diverged_at=diverged,
-                       mechanism="transfer" if transfer else "bias")
+                       mechanism=("bias" if not transfer else "transfer" if state_map is None
+                                  else "matched"))
     if controllers is not None:
         run.t_desired, run.y_desired = _linear_switching(plants, controllers, tasks, edges,
                                                          impulse, input, points)

@@ -251,10 +251,11 @@ def run_multistart(objective, x0, maxiter: int, *, callback=None):
 
 #: The default budget of :func:`mtcontrol.fit_closed_loop`: rows ``(P_max, restarts,
 #: open_loop_maxiter, maxiter)`` (``P`` the parameters; the first row with ``P <= P_max``
-#: applies, ``None``: no limit): the open-loop stage's starts and iterations and the
-#: closed-loop refinement's iterations, measured in ``benchmarks/closed_loop_quality.py``.
+#: applies, ``None``: no limit): the open-loop stage's starts and iterations, and the
+#: iterations of the closed-loop refinement and of the last polishing stage, measured in
+#: ``benchmarks/closed_loop_quality.py``.
 CLOSED_LOOP_BUDGETS = (
-    (None, 16, 400, 600),
+    (None, 16, 400, 300),
 )
 
 

@@ -11,7 +11,17 @@ loops of the new plant are unstable for most pairs of tasks.
 
 Mechanisms (``mechanism=``):
 
-``"transfer"`` (default)
+``"matched"`` (default)
+    Bias switch with the network state *mapped to the new task*: the deviation ``dx``
+    from the old equilibrium becomes ``M_ij dx`` from the new one, with ``M_ij`` the
+    least-squares map through the desired controllers' state
+    (:func:`matched_state_maps`).  A network only approximates each desired
+    controller's transfer function, not its state: carried over unchanged, the
+    deviation means something else to the new task's dynamics, and the loop after the
+    switch leaves the desired switched loop (measured on the demo's seed 0: 14% of the
+    bicycle segment's peak with ``dx`` kept, 1.6% with it mapped).  The map needs only
+    the network's own state (not the plant's); the command jumps by ``C (M_ij - I) dx``.
+``"transfer"``
     Bias switch with *bumpless transfer*, the standard remedy of switched control: at
     the switch the network state jumps by ``x_eq,j - x_eq,i``, so that its deviation
     from the active equilibrium, and with it the command, is continuous.  The network
@@ -28,23 +38,25 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import scipy.linalg
 
 from ._defaults import BLOWUP
 from ._validation import check_choice, check_index, check_positive_float, check_positive_int
 from .activation import sigmoid
 from .controller import NeuralController
 from .exceptions import InvalidInputError, UnsafeSwitchWarning
-from .loops import as_plants, neural_loop
+from .h2 import balancing_exponents, scale_realization
+from .loops import as_plants, loop_matrices, neural_loop
 from .lti import spectral_abscissa
 from .simulation import SwitchingRun, check_segments, pre_activation_peak, simulate_segments
 
 __all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "EXCURSION", "transition_risks",
-           "simulate_switching", "tracking"]
+           "matched_state_maps", "simulate_switching", "tracking"]
 
 #: The switching mechanisms (module docstring).
-MECHANISMS = ("transfer", "bias")
+MECHANISMS = ("matched", "transfer", "bias")
 
-DEFAULT_MECHANISM = "transfer"
+DEFAULT_MECHANISM = "matched"
 
 #: Points of the straight pre-activation path ``z_i -> z_j`` whose frozen loops are checked.
 PATH_POINTS = 21
@@ -62,6 +74,62 @@ def _path_abscissa(neural, plant, z_from, z_to, points=PATH_POINTS):
     return max(spectral_abscissa(neural_loop(plant, neural,
                                              D=sigmoid(z_from + lam * (z_to - z_from))))
                for lam in np.linspace(0.0, 1.0, points))
+
+
+def _joint_covariance(result, plant, i):
+    """The stationary covariance of ``[desired loop state; neural loop state]`` for
+    task ``i`` under a white disturbance at the plant input shared by both loops, and
+    the indices of the desired controller's and the network's states in it."""
+    t, c = result.targets[i], result.controller
+    Ad, Bd, Cd = loop_matrices(plant, t.A, t.B, t.C)
+    An, Bn, Cn = loop_matrices(plant, c.linearized_matrix(result.D[i]), c.B, c.C)
+    A, B = scipy.linalg.block_diag(Ad, An), np.vstack([Bd, Bn])
+    # In the balanced realization (exact): a realized network is badly scaled.
+    e = balancing_exponents(A, B, np.hstack([Cd, -Cn]))
+    Ab, Bb, _ = scale_realization(A, B, np.zeros((1, A.shape[0])), e)
+    P = scipy.linalg.solve_continuous_lyapunov(Ab, -Bb @ Bb.T)
+    P = np.ldexp(P, e[:, None] + e[None, :])
+    n_p, n_d = plant.A.shape[0], Ad.shape[0]
+    return P, np.arange(n_p, n_d), n_d + n_p + np.arange(c.N)
+
+
+def matched_state_maps(result, plants, transitions) -> dict:
+    """The state maps of the ``"matched"`` mechanism, ``{(i, j): M_ij}`` (N x N).
+
+    With ``Sigma_i`` the stationary covariance of the desired and the neural loop of
+    task ``i`` driven by the same white disturbance, ``G_i = Sigma_Kx Sigma_xx^-1`` is
+    the least-squares estimate of the desired controller's state ``x_K`` from the
+    network's deviation, and ``H_j = Sigma_xK Sigma_KK^-1`` that of the deviation from
+    ``x_K`` in task ``j``; the desired controllers carry ``x_K`` over a switch, so the
+    network carries ``M_ij = H_j G_i``.  (The desired controllers must have equal state
+    sizes, as for a switching run with them.)
+
+    Parameters
+    ----------
+    result : FitResult
+        The fit (its targets are the desired controllers).
+    plants : sequence of control.StateSpace or (A, B, C)
+        One plant per task.
+    transitions : iterable of (int, int)
+        The switches ``(i, j)`` the maps are wanted for.
+
+    Returns
+    -------
+    dict
+    """
+    P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
+    cov = {}
+    maps = {}
+    for i, j in transitions:
+        for k in (i, j):
+            if k not in cov:
+                cov[k] = _joint_covariance(result, P[k], k)
+        Si, Ki, Xi = cov[i]
+        Sj, Kj, Xj = cov[j]
+        G = np.linalg.solve(Si[np.ix_(Xi, Xi)], Si[np.ix_(Xi, Ki)]).T
+        H = np.linalg.solve(Sj[np.ix_(Kj, Kj)], Sj[np.ix_(Kj, Xj)]).T
+        maps[(i, j)] = H @ G
+    return maps
 
 
 def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None) -> list:
@@ -131,7 +199,7 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
                           f"{excursion:.3g}, beyond the usual linear range (~{EXCURSION:g})")
         row = {"segment": k, "from": i, "to": j, "abscissa": float(alpha),
                "impulse_excursion": excursion,
-               "unsafe": {"transfer": list(common), "bias": list(common)}}
+               "unsafe": {mechanism: list(common) for mechanism in MECHANISMS}}
         if i is not None and i != j:
             jump = x_eq[i] - x_eq[j]
             row["kick_excursion"] = float(np.max(np.abs(c.W @ jump)))
@@ -181,8 +249,8 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     controllers : sequence of control.StateSpace, optional
         The desired linear controllers, one per task: the same run with them (their
         state carried over) gives ``y_desired`` on the same times.
-    mechanism : {"transfer", "bias"}
-        Switching mechanism.
+    mechanism : {"matched", "transfer", "bias"}
+        Switching mechanism (module docstring).
     input : int
         Plant input of the impulses.
     points : int
@@ -251,9 +319,14 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     if blowup is None:
         kick = max(float(np.max(np.abs(impulse * Pi.B[:, input]))) for Pi in P)
         blowup = BLOWUP * kick if kick > 0 else BLOWUP
+    state_map = None
+    if mechanism == "matched":
+        maps = matched_state_maps(result, P, zip(tasks[:-1], tasks[1:]))
+        state_map = lambda i, j, dx: maps[(i, j)] @ dx  # noqa: E731
     run = simulate_segments(result.controller, result.bias, P, tasks, switch_times, t_end,
-                       impulse=impulse, input=input, controllers=controllers, points=points,
-                       blowup=blowup, transfer=mechanism == "transfer", x_eq=result.x_eq)
+                            impulse=impulse, input=input, controllers=controllers,
+                            points=points, blowup=blowup, transfer=mechanism != "bias",
+                            x_eq=result.x_eq, state_map=state_map)
     run.risks = risks
     return run
 
