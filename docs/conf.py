@@ -59,7 +59,7 @@ html_theme_options = {"description": "One neural controller, many linear tasks",
                       "fixed_sidebar": True, "page_width": "1100px"}
 
 # The submodules documented beside the top-level names (their own __all__).
-MODULES = ["activation", "lti", "targets", "io", "controller", "objective",
+MODULES = ["activation", "lti", "h2", "targets", "io", "controller", "coordinates", "objective",
            "multitask_objective", "optimize", "bounds", "l1_bound", "results", "starts",
            "loops", "closed_loop_objective", "closed_loop_fit", "fitting", "adaptation",
            "simulation", "plants", "sweep", "experiments", "plots", "demo"]

@@ -12,6 +12,7 @@ from mtcontrol.cli.demo import report
 from mtcontrol.demo import FILES, run_demo
 from mtcontrol.plants import PLANT_NAMES, benchmark_plants
 from mtcontrol.results import FitResult
+from mtcontrol.switching import DEFAULT_MECHANISM
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +187,7 @@ def test_default_switching_mechanism_tracks_the_desired_switched_loop(demo):
     sw = summary["switching"]
     assert sw["sequence"] == ["pendulum", "bicycle", "pendulum_friction"]
     assert sw["peak_output_desired"] == pytest.approx(0.05, rel=1e-3)
-    f = sw["mechanisms"]["transfer"]
+    f = sw["mechanisms"][DEFAULT_MECHANISM]
     assert f["diverged_at"] is None and f["unsafe"] == []
     assert max(f["error"]) <= 0.10            # from 1 s after each switch, per segment peak
     assert f["peak_ratio"] <= 3.0

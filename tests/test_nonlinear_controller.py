@@ -27,6 +27,7 @@ from mtcontrol.lti import impulse_response
 from mtcontrol.plants import benchmark_controllers, benchmark_plants
 from mtcontrol.results import FitResult
 from mtcontrol.simulation import nonlinear_impulse_response
+from mtcontrol.switching import matched_state_maps
 from mtcontrol.targets import as_target
 
 PLANTS = benchmark_plants()
@@ -152,7 +153,8 @@ def test_transfer_keeps_the_command_continuous_and_tracks():
         # (the network's deviation) carried over: bumpless transfer is that switched
         # linear system, up to the nonlinearity.
         run = simulate_switching(r, plants(), [0, 1, 0], [3.0, 6.0], 9.0, impulse=impulse,
-                                 controllers=r.linearized(), points=200, ranges=lr)
+                                 controllers=r.linearized(), points=200, ranges=lr,
+                                 mechanism="transfer")
     with pytest.warns(UnsafeSwitchWarning, match="exceeds task 0's linear range"):
         simulate_switching(r, plants(), [0, 1], [1.0], 2.0, impulse=3 * impulse, points=20,
                            ranges=lr)
@@ -165,6 +167,30 @@ def test_transfer_keeps_the_command_continuous_and_tracks():
                                    r.x_eq[run.tasks[k]] - r.x_eq[run.tasks[k - 1]], rtol=1e-9)
     fig = tracking(run)
     assert abs(fig["peak_ratio"] - 1) < 0.01 and max(fig["error"]) < 0.01
+
+
+def test_matched_maps_are_the_state_correspondence_of_exact_realizations():
+    # Task i's linearization realizes the pendulum's LQG controller through T_i: the
+    # matched map between two such tasks is T_j^-1 T_i, and the neural switched loop is
+    # then the desired switched loop itself.
+    K = CONTROLLERS["pendulum"]
+    A, B, C = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C))
+    W = (A + np.eye(2)) / 0.5
+    neural = NeuralController(W, B, C)
+    z = logit(np.full((2, 2), 0.5))
+    same = [as_target(K), as_target(K)]
+    r = FitResult(cost=0.0, task_costs=np.zeros(2), controller=neural, pre_activation=z,
+                  targets=same, weights=np.ones(2), z_max=np.inf, method="test", seed=0,
+                  success=True, message="", nit=0, seconds=0.0)
+    P = [PLANTS["pendulum"], PLANTS["pendulum"]]
+    M = matched_state_maps(r, P, [(0, 1)])[(0, 1)]
+    np.testing.assert_allclose(M, np.eye(2), atol=1e-9)
+    # A network that realizes the controller in other coordinates: T = diag(2, 0.5).
+    T = np.diag([2.0, 0.5])
+    other = [as_target((np.linalg.solve(T, A @ T), np.linalg.solve(T, B), C @ T))] * 2
+    r2 = FitResult(**{**r.__dict__, "targets": other})
+    np.testing.assert_allclose(matched_state_maps(r2, P, [(0, 1)])[(0, 1)], np.eye(2),
+                               atol=1e-9)
 
 
 def test_bias_switch_is_flagged_before_the_run():
