@@ -40,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import control
@@ -87,13 +88,17 @@ def problems():
 
 def _frequency_h2(response, poles):
     """``(1/pi) int_0^inf response(w) dw`` by adaptive quadrature, split at the poles'
-    magnitudes."""
+    magnitudes (QUADPACK's notes on roundoff near its tolerance are silenced: the
+    result is compared with the Gramian value, which is what judges it)."""
     mags = np.abs(poles)
     edges = np.unique(np.concatenate([[0.0], np.sort(mags[mags > 0]), [10 * mags.max()]]))
-    total = sum(scipy.integrate.quad(response, a, b, limit=400, epsabs=0, epsrel=1e-11)[0]
-                for a, b in zip(edges[:-1], edges[1:]))
-    total += scipy.integrate.quad(response, edges[-1], np.inf, limit=400, epsabs=0,
-                                  epsrel=1e-11)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scipy.integrate.IntegrationWarning)
+        total = sum(scipy.integrate.quad(response, a, b, limit=1000, epsabs=0,
+                                         epsrel=1e-10)[0]
+                    for a, b in zip(edges[:-1], edges[1:]))
+        total += scipy.integrate.quad(response, edges[-1], np.inf, limit=1000, epsabs=0,
+                                      epsrel=1e-10)[0]
     return total / math.pi
 
 

@@ -28,7 +28,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from closed_loop_quality import frequency_error  # noqa: E402
-
 from mtcontrol.activation import sigmoid  # noqa: E402
 
 
