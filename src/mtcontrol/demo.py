@@ -41,6 +41,7 @@ import numpy as np
 
 from ._serialize import atomic_write_text, check_output_dir, dumps
 from .closed_loop_fit import fit_closed_loop
+from .discrete import loop_deviation
 from .fitting import fit
 from .loops import feedback_loop, loop_errors, loops
 from .lti import impulse_response
@@ -165,6 +166,10 @@ def run_demo(out, *, order=3, seed=0, restarts=None, maxiter=None, z_max=5.0,
     closed, ranges = _realized(fitted, plant_list, targets, T, delta, output)
     closed.save(out / "result.json")
     rows_closed, curves_closed = evaluate(closed, plant_list, names, T, delta, ranges=ranges)
+    if ranges is not None:
+        for row, hw in zip(rows_closed, hardware_figures(closed, plant_list, targets,
+                                                         output=output, horizon=horizon)):
+            row.update(hw)
     rows_paper, curves_paper = evaluate(paper, plant_list, names, T, delta)
     switching = switching_run(closed, plant_list, targets, names, output=output)
 
@@ -226,7 +231,7 @@ def evaluate(result, plants, names, T, delta, *, ranges=None):
     """
     errs = loop_errors(result, plants)
     if ranges is None:
-        ranges = linear_range(result, plants, T=T, excursion=delta)
+        ranges = linear_range(result, plants, T=T, excursion=delta, digits=False)
     rows, curves = [], []
     c = result.controller
     for i, (name, (desired, neural)) in enumerate(zip(names, loops(result, plants))):
@@ -261,9 +266,33 @@ def evaluate(result, plants, names, T, delta, *, ranges=None):
             "nonlinear_diff": nl_diff,
             "nonlinear_diff_relative": nl_diff / float(np.max(np.abs(y_l))),
             "nonlinear_diverged": diverged,
+            "state_digits": (None if ranges.digits is None else float(ranges.digits[i])),
         })
         curves.append((y_d, y_l, y_n))
     return rows, curves
+
+
+#: Sample time of the demo's sampled-data runs of the network (absolute state, RK4).
+HARDWARE_DT = 1e-3
+
+
+def hardware_figures(result, plants, targets, *, output=DEFAULT_OUTPUT, dt=HARDWARE_DT,
+                     horizon=10.0) -> list:
+    """The network as an implementation runs it, per plant: the sampled loop with the
+    *absolute* state (:meth:`mtcontrol.FitResult.discretize`, RK4 at ``dt``, command
+    offset calibrated on the discrete equilibrium) at the impulse whose desired loop
+    peaks at ``output``, in float64 and in float32, each as its largest deviation from
+    the linearized loop over the latter's peak (:func:`mtcontrol.discrete.loop_deviation`).
+    """
+    T = np.linspace(0.0, horizon, 1001)
+    rows = []
+    networks = {t: result.discretize(dt, dtype=t) for t in (np.float64, np.float32)}
+    for i, (P, K) in enumerate(zip(plants, targets)):
+        size = output / float(np.max(np.abs(impulse_response(feedback_loop(P, K), T))))
+        rows.append({f"{t.__name__}_absolute_error": loop_deviation(result, P, i, net, size,
+                                                                    horizon)
+                     for t, net in networks.items()})
+    return rows
 
 
 def switching_run(result, plants, targets, names, *, output=DEFAULT_OUTPUT):

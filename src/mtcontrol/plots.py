@@ -187,7 +187,8 @@ def switching_plot(path, sw, labels, N) -> Figure:
     ax.plot(first.t_desired, y_d, color=BLUE, lw=2.4, label="desired controllers (switched)")
     styles = {"matched": (RED, "-", "bias + state mapped to the new task (default)"),
               "transfer": ("#2ca02c", "-.", "bias + bumpless state transfer"),
-              "bias": ("k", "--", "bias alone, state kept (paper)")}
+              "ramp": ("#9467bd", ":", "bias alone, ramped, no reset"),
+              "bias": ("k", "--", "bias alone, switched at once (paper)")}
     lo, hi = np.min(y_d), np.max(y_d)
     for mechanism, run in runs.items():
         color, ls, text = styles.get(mechanism, ("0.4", "-.", mechanism))

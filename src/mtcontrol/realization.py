@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg
 
 from ._validation import check_index, check_positive_float, check_positive_int, check_times
+from .discrete import state_digits
 from .exceptions import InvalidInputError
 from .loops import as_plants, feedback_loop, loops
 from .lti import impulse_response, spectral_abscissa, time_grid
@@ -69,6 +70,12 @@ class LinearRange:
     error : (M,) ndarray
         Relative deviation at ``impulse``.
     tol : float
+    digits : (M,) ndarray
+        The significant digits the network's *absolute* state must carry for the loop
+        to stay within ``tol`` of its linearization at half of ``impulse``, measured on
+        the sampled loop with the state rounded at every step
+        (:func:`mtcontrol.discrete.state_digits`; 17: not even float64, ``inf``: an
+        unstable loop).  Unchanged by a scalar rescaling.
     """
 
     impulse: np.ndarray
@@ -77,6 +84,7 @@ class LinearRange:
     state_output: np.ndarray
     error: np.ndarray
     tol: float
+    digits: np.ndarray | None = None
 
     def rescaled(self, s) -> LinearRange:
         """The linear range of ``result.rescaled(s)`` for a scalar ``s > 0``, without
@@ -95,14 +103,16 @@ class LinearRange:
         """
         s = check_positive_float("s", s)
         return LinearRange(self.impulse * s, self.output_peak * s, self.dynamic_range.copy(),
-                           self.state_output * s, self.error.copy(), self.tol)
+                           self.state_output * s, self.error.copy(), self.tol,
+                           None if self.digits is None else self.digits.copy())
 
     def to_dict(self) -> dict:
         """The figures as lists (JSON-ready)."""
         return {"impulse": self.impulse.tolist(), "output_peak": self.output_peak.tolist(),
                 "dynamic_range": self.dynamic_range.tolist(),
                 "state_output": self.state_output.tolist(), "error": self.error.tolist(),
-                "tol": self.tol}
+                "tol": self.tol,
+                "digits": None if self.digits is None else self.digits.tolist()}
 
 
 def _deviation(plant, result, i, T, y_l, size):
@@ -156,7 +166,7 @@ def _state_output(loop, n_p, T):
 
 
 def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1.1,
-                 excursion=0.01) -> LinearRange:
+                 excursion=0.01, digits=True) -> LinearRange:
     """The largest disturbance each nonlinear loop tolerates as its linearization.
 
     For task ``i`` the plant ``plants[i]`` runs with the *nonlinear* network of bias
@@ -184,6 +194,8 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
         Width of the final bracket (> 1).
     excursion : float
         Pre-activation excursion of the first impulse tried.
+    digits : bool
+        Also measure the digits the absolute state needs (:attr:`LinearRange.digits`).
 
     Returns
     -------
@@ -221,7 +233,12 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
                              excursion / gain if gain > 0 else 1.0, tol, tries, ratio)
         out["impulse"][i], out["error"][i] = a, e
         out["output_peak"][i] = a * float(np.max(np.abs(y_l)))
-    return LinearRange(dynamic_range=out["output_peak"] / out["state_output"], tol=tol, **out)
+    # At half the range's impulse: at the impulse itself the loop is already ``tol``
+    # from linear, and no precision brings it back.
+    digits = state_digits(result, P, impulses=np.maximum(0.5 * out["impulse"], 1e-300),
+                          tol=tol, input=input, t_end=float(T[-1])) if digits else None
+    return LinearRange(dynamic_range=out["output_peak"] / out["state_output"], tol=tol,
+                       digits=digits, **out)
 
 
 def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAULT_MARGIN,

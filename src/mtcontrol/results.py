@@ -32,6 +32,7 @@ from ._result_checks import (
 from ._serialize import atomic_write_text, dumps, jsonable, read_json
 from .activation import sigmoid, softplus
 from .controller import NeuralController
+from .discrete import DiscreteController
 from .exceptions import InvalidInputError
 from .objective import evaluate_cost
 from .targets import Target, to_statespace
@@ -235,6 +236,35 @@ class FitResult(TaskViews, _Persistent):
         info["realization_scale"] = (np.asarray(info.get("realization_scale", 1.0)) * s).tolist()
         return replace(self, controller=controller, pre_activation=self.pre_activation.copy(),
                        history=list(self.history), info=info)
+
+    def discretize(self, dt, *, dtype=np.float32):
+        """The network as a sampled controller that holds its absolute state in ``dtype``
+        (:class:`~mtcontrol.discrete.DiscreteController`: RK4 steps with the input held,
+        the command offset calibrated on the equilibrium the discrete network holds).
+
+        Parameters
+        ----------
+        dt : float
+            Sample time.
+        dtype : {numpy.float32, numpy.float64, numpy.float16}
+            State and arithmetic.
+
+        Returns
+        -------
+        DiscreteController
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from mtcontrol import fit, random_targets
+        >>> r = fit(random_targets(2, 2, seed=0), 2, seed=0, restarts=2, maxiter=50)
+        >>> net = r.discretize(1e-3, dtype=np.float32)
+        >>> x = net.step(net.x_eq[0], [0.0], task=0)
+        >>> x.dtype == np.float32 and bool(np.all(net.command(x, 0) == 0))
+        True
+        """
+        c = self.controller
+        return DiscreteController(c.W, c.B, c.C, self.bias, self.x_eq, dt, dtype)
 
     @classmethod
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,

@@ -29,7 +29,7 @@ from .lti import time_grid
 from .targets import Plant, as_plant
 
 __all__ = ["nonlinear_impulse_response", "pre_activation_peak", "SwitchingRun",
-           "simulate_segments", "check_segments"]
+           "simulate_segments", "check_segments", "linear_switching"]
 
 
 def _blowup_event(n_p, limit):
@@ -243,6 +243,13 @@ class SwitchingRun:
     risks : list of dict
         What was known about each transition before the run
         (:func:`mtcontrol.switching.transition_risks`).
+    bias : (K, N) ndarray
+        The bias the network ran with at each sample (enough, with the plants and the
+        resets, to simulate the run again).
+    resets : list of dict
+        The state resets of the mechanism, ``{"time", "from_task", "to_task", "jump"}``
+        (``jump`` the change of the network state); empty for a bias-only mechanism
+        (:data:`mtcontrol.switching.BIAS_ONLY`).
     """
 
     t: np.ndarray
@@ -257,6 +264,8 @@ class SwitchingRun:
     diverged_at: float | None = None
     mechanism: str = "bias"
     risks: list = field(default_factory=list)
+    bias: np.ndarray | None = None
+    resets: list = field(default_factory=list)
 
 
 def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
@@ -345,7 +354,7 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
     z_eq = np.array([neural.pre_activation(x, d) for x, d in zip(x_eq, biases)])
     ts, ys, xs, us, seg = [], [], [], [], []
     x_p, x, dx = np.zeros(n_p), x_eq[tasks[0]].copy(), np.zeros(neural.N)
-    diverged = None
+    diverged, resets = None, []
     for k, task in enumerate(tasks):
         P = plants[task]
         x_p = x_p + impulse * P.B[:, input]
@@ -355,6 +364,8 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
         # equilibrium is then x - x_eq[task].
         if transfer and k:
             dx0 = dx if state_map is None else state_map(tasks[k - 1], task, dx)
+            resets.append({"time": float(edges[k]), "from_task": int(tasks[k - 1]),
+                           "to_task": int(task), "jump": (dx0 + x_eq[task] - x).tolist()})
         else:
             dx0 = x - x_eq[task]
         s0 = np.concatenate([x_p, dx0])
@@ -376,17 +387,20 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
             break
         x_p, dx = sol.y[:n_p, -1], sol.y[n_p:, -1]
         x = dx + x_eq[task]
+    segment = np.concatenate(seg)
     run = SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
-                       np.concatenate(seg), switch_times, tasks, diverged_at=diverged,
+                       segment, switch_times, tasks, diverged_at=diverged,
                        mechanism=("bias" if not transfer else "transfer" if state_map is None
-                                  else "matched"))
+                                  else "matched"),
+                       bias=biases[np.asarray(tasks)[segment]], resets=resets)
     if controllers is not None:
-        run.t_desired, run.y_desired = _linear_switching(plants, controllers, tasks, edges,
+        run.t_desired, run.y_desired = linear_switching(plants, controllers, tasks, edges,
                                                          impulse, input, points)
     return run
 
 
-def _linear_switching(plants, controllers, tasks, edges, impulse, input, points):
+def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
+    """The switching run with linear controllers, their state carried over: ``(t, y)``."""
     ctrl = [as_controller(c) for c in controllers]
     if len(ctrl) != len(plants):
         raise InvalidInputError(f"need one controller per plant: got {len(ctrl)} for {len(plants)}")

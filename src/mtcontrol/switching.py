@@ -29,8 +29,21 @@ Mechanisms (``mechanism=``):
     from the carried-over plant state and controller deviation.  The state jump is the
     one the bias switch asks the network to make slowly; it is made at once (a reset
     of the state, with no change of ``W``, ``B``, ``C``).
+``"ramp"``
+    The bias alone, moved smoothly along the straight pre-activation path from task
+    ``i``'s equilibrium to task ``j``'s over ``ramp`` seconds (``d(t) = z(t) - W
+    Phi(z(t))``, Theorem 1 along the path), the state never reset.  The command is
+    ``C (x - xbar(t))``, ``xbar`` the network's own trajectory with no input under the
+    same bias schedule (an output offset that follows the bias, as ``C x_eq,i`` does
+    at rest).  :func:`slow_ramp_time` gives the ramp time above which a frozen-time
+    Lyapunov argument keeps the ramp stable -- when every frozen loop of the new plant
+    along the path is stable; when some is not, no ramp time is safe, and the run is
+    warned about.
 ``"bias"``
-    The bias alone, the state kept (the paper's architecture, for comparison).
+    The bias alone, switched at once, the state kept (the paper's architecture, for
+    comparison).
+
+:data:`BIAS_ONLY` names the mechanisms that change nothing but the bias.
 """
 
 from __future__ import annotations
@@ -38,25 +51,41 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import scipy.integrate
 import scipy.linalg
 
-from ._defaults import BLOWUP
+from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL
 from ._validation import check_choice, check_index, check_positive_float, check_positive_int
-from .activation import sigmoid
+from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .exceptions import InvalidInputError, UnsafeSwitchWarning
 from .h2 import balancing_exponents, scale_realization
 from .loops import as_plants, loop_matrices, neural_loop
 from .lti import spectral_abscissa
-from .simulation import SwitchingRun, check_segments, pre_activation_peak, simulate_segments
+from .simulation import (
+    SwitchingRun,
+    _softplus_increment,
+    check_segments,
+    linear_switching,
+    pre_activation_peak,
+    simulate_segments,
+)
 
-__all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "EXCURSION", "transition_risks",
-           "matched_state_maps", "simulate_switching", "tracking"]
+__all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "BIAS_ONLY", "EXCURSION", "DEFAULT_RAMP",
+           "transition_risks", "matched_state_maps", "slow_ramp_time", "simulate_switching",
+           "tracking"]
 
 #: The switching mechanisms (module docstring).
-MECHANISMS = ("matched", "transfer", "bias")
+MECHANISMS = ("matched", "transfer", "ramp", "bias")
 
 DEFAULT_MECHANISM = "matched"
+
+#: The mechanisms that change only the bias (no state reset).
+BIAS_ONLY = ("ramp", "bias")
+
+#: Ramp time of the ``"ramp"`` mechanism when none is given and the slow-variation
+#: condition gives none (some frozen loop on the path is unstable), in seconds.
+DEFAULT_RAMP = 0.5
 
 #: Points of the straight pre-activation path ``z_i -> z_j`` whose frozen loops are checked.
 PATH_POINTS = 21
@@ -74,6 +103,146 @@ def _path_abscissa(neural, plant, z_from, z_to, points=PATH_POINTS):
     return max(spectral_abscissa(neural_loop(plant, neural,
                                              D=sigmoid(z_from + lam * (z_to - z_from))))
                for lam in np.linspace(0.0, 1.0, points))
+
+
+def _ramp(t, t0, length):
+    """The ramp's progress ``lambda(t)`` in [0, 1] (a half cosine, so that the bias and
+    its rate are continuous), and its rate."""
+    if length <= 0 or t >= t0 + length:
+        return 1.0, 0.0
+    if t <= t0:
+        return 0.0, 0.0
+    phase = np.pi * (t - t0) / length
+    return 0.5 - 0.5 * np.cos(phase), 0.5 * np.pi / length * np.sin(phase)
+
+
+def slow_ramp_time(result, plant, i, j, *, points=PATH_POINTS) -> float:
+    """The ramp time from task ``i`` to task ``j`` above which the ``"ramp"`` mechanism
+    is stable by a frozen-time Lyapunov argument, ``inf`` if some frozen loop is not.
+
+    Along the path ``z(l) = z_i + l (z_j - z_i)`` the frozen loop of ``plant`` with the
+    gains ``sigmoid(z(l))`` has the state matrix ``A(l)``; with ``A(l)^T P(l) + P(l)
+    A(l) = -I``, ``V = e^T P(l) e`` decreases along the ramp's deviations whenever
+    ``|dl/dt| ||dP/dl|| < 1``.  The half-cosine ramp of length ``T`` has
+    ``max |dl/dt| = pi / (2 T)``, so ``T > (pi / 2) max_l ||dP/dl||`` suffices.
+
+    Parameters
+    ----------
+    result : FitResult
+        The fit.
+    plant : control.StateSpace or (A, B, C)
+        The plant of task ``j`` (it runs from the switch on).
+    i, j : int
+        The tasks.
+    points : int
+        Points of the path.
+
+    Returns
+    -------
+    float
+    """
+    c, z = result.controller, result.pre_activation
+    lams = np.linspace(0.0, 1.0, points)
+    Ps = []
+    for lam in lams:
+        A = np.asarray(neural_loop(plant, c, D=sigmoid(z[i] + lam * (z[j] - z[i]))).A)
+        if np.linalg.eigvals(A).real.max() >= 0:
+            return np.inf
+        Ps.append(scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(A.shape[0])))
+    rate = max(np.linalg.norm(b - a, 2) for a, b in zip(Ps[:-1], Ps[1:])) * (points - 1)
+    return 0.5 * np.pi * rate
+
+
+def _default_ramp(result, plants, i, j):
+    T = slow_ramp_time(result, plants[j], i, j)
+    return T if np.isfinite(T) else DEFAULT_RAMP
+
+
+def _simulate_ramp(result, plants, tasks, edges, impulse, input, points, blowup, ramp,
+                   rtol, atol):
+    """The ``"ramp"`` mechanism: integrated as ``[x_p; xbar; e]`` with ``e = x - xbar``
+    (the same system as the absolute state, written so that the command ``C e`` keeps
+    its digits), the bias following :func:`_ramp` after each switch."""
+    c = result.controller
+    W, Bn, Cn, z = c.W, c.B, c.C, result.pre_activation
+    N, n_p = c.N, plants[0].A.shape[0]
+
+    def schedule(t, k):
+        j = tasks[k]
+        if k == 0:
+            return z[j], np.zeros(N)
+        i = tasks[k - 1]
+        lam, rate = _ramp(t, edges[k], ramp[k])
+        return z[i] + lam * (z[j] - z[i]), rate * (z[j] - z[i])
+
+    def bias(t, k):
+        zz = schedule(t, k)[0]
+        return zz - W @ softplus(zz)
+
+    ts, ys, xs, us, seg, bs = [], [], [], [], [], []
+    x_p, xbar, e = np.zeros(n_p), result.x_eq[tasks[0]].copy(), np.zeros(N)
+    diverged = None
+    for k, task in enumerate(tasks):
+        A_p, B_p, C_p = plants[task]
+        x_p = x_p + impulse * B_p[:, input]
+
+        def rhs(t, s, k=k, A_p=A_p, B_p=B_p, C_p=C_p):
+            xp, xb, ee = s[:n_p], s[n_p:n_p + N], s[n_p + N:]
+            d = bias(t, k)
+            zb = W @ xb + d
+            phi = softplus(zb)
+            return np.concatenate([A_p @ xp + B_p @ (Cn @ ee), -xb + phi,
+                                   -ee + _softplus_increment(zb, W @ ee, sigmoid(zb), phi)
+                                   + Bn @ (C_p @ xp)])
+
+        def jac(t, s, k=k, A_p=A_p, B_p=B_p, C_p=C_p):
+            xb, ee = s[n_p:n_p + N], s[n_p + N:]
+            d = bias(t, k)
+            Db, De = sigmoid(W @ xb + d), sigmoid(W @ (xb + ee) + d)
+            Z = np.zeros
+            return np.block([
+                [A_p, Z((n_p, N)), B_p @ Cn],
+                [Z((N, n_p)), -np.eye(N) + Db[:, None] * W, Z((N, N))],
+                [Bn @ C_p, (De - Db)[:, None] * W, -np.eye(N) + De[:, None] * W]])
+
+        s0 = np.concatenate([x_p, xbar, e])
+        # Absolute tolerances per component: the plant state by its size, the unforced
+        # trajectory by its own, the deviation by what the plant output drives into it.
+        plant_size = max(float(np.max(np.abs(x_p))), 1e-300)
+        drive = max(float(np.max(np.abs(Bn))) * float(np.max(np.abs(C_p))) * plant_size,
+                    float(np.max(np.abs(e), initial=0.0)), 1e-300)
+        scale = np.concatenate([np.full(n_p, plant_size), np.maximum(np.abs(xbar), 1e-12),
+                                np.full(N, drive)])
+        t_eval = np.linspace(edges[k], edges[k + 1], points)
+
+        def event(t, s):
+            return blowup - np.max(np.abs(s[:n_p]))
+        event.terminal = True
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                sol = scipy.integrate.solve_ivp(
+                    rhs, (edges[k], edges[k + 1]), s0, method="Radau", t_eval=t_eval,
+                    jac=jac, rtol=rtol, atol=np.maximum(atol * scale, 1e-300),
+                    max_step=max(ramp[k], 1e-3) / 20 if k else np.inf, events=event)
+        except ValueError:  # the state overflowed between two checks of the event
+            diverged = float(edges[k])
+            break
+        ts.append(sol.t)
+        ys.append((C_p @ sol.y[:n_p]).T)
+        xs.append((sol.y[n_p:n_p + N] + sol.y[n_p + N:]).T)
+        us.append((Cn @ sol.y[n_p + N:]).T)
+        seg.append(np.full(sol.t.size, k))
+        bs.append(np.array([bias(t, k) for t in sol.t]))
+        if sol.status == 1:
+            diverged = float(sol.t_events[0][0])
+            break
+        if sol.status == -1:
+            raise RuntimeError(f"ramp integration failed: {sol.message}")
+        x_p, xbar, e = sol.y[:n_p, -1], sol.y[n_p:n_p + N, -1], sol.y[n_p + N:, -1]
+    return SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
+                        np.concatenate(seg), np.asarray(edges[1:-1]), list(tasks),
+                        diverged_at=diverged, mechanism="ramp", bias=np.vstack(bs),
+                        resets=[])
 
 
 def _joint_covariance(result, plant, i):
@@ -211,16 +380,19 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
                     f"(pre-activation units) from task {j}'s equilibrium: the command jumps "
                     f"by {row['command_step']:.3g}")
             if row["path_abscissa"] >= 0:
-                row["unsafe"]["bias"].append(
-                    f"on the way from task {i}'s gains to task {j}'s the frozen loops of "
-                    f"plant {j} are unstable (max Re up to {row['path_abscissa']:+.3g})")
+                for mechanism in BIAS_ONLY:
+                    row["unsafe"][mechanism].append(
+                        f"on the way from task {i}'s gains to task {j}'s the frozen loops "
+                        f"of plant {j} are unstable (max Re up to "
+                        f"{row['path_abscissa']:+.3g})")
         out.append(row)
     return out
 
 
 def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impulse=None,
                        controllers=None, mechanism=DEFAULT_MECHANISM, input=0, points=400,
-                       blowup=None, warn=True, ranges=None, **legacy_options) -> SwitchingRun:
+                       blowup=None, warn=True, ranges=None, ramp=None,
+                       **legacy_options) -> SwitchingRun:
     """A run in which the plant and the task change at given instants.
 
     Segment ``k`` runs task ``tasks[k]`` on ``[switch_times[k-1], switch_times[k])``:
@@ -249,7 +421,7 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     controllers : sequence of control.StateSpace, optional
         The desired linear controllers, one per task: the same run with them (their
         state carried over) gives ``y_desired`` on the same times.
-    mechanism : {"matched", "transfer", "bias"}
+    mechanism : {"matched", "transfer", "ramp", "bias"}
         Switching mechanism (module docstring).
     input : int
         Plant input of the impulses.
@@ -262,6 +434,9 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
         Issue the warnings about unsafe segments.
     ranges : LinearRange, optional
         The linear range of ``result``, to judge the impulse by (:func:`transition_risks`).
+    ramp : float, optional
+        Ramp time of the ``"ramp"`` mechanism (s); default per switch the
+        :func:`slow_ramp_time`, or :data:`DEFAULT_RAMP` where that is infinite.
 
     Returns
     -------
@@ -319,6 +494,19 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     if blowup is None:
         kick = max(float(np.max(np.abs(impulse * Pi.B[:, input]))) for Pi in P)
         blowup = BLOWUP * kick if kick > 0 else BLOWUP
+    if mechanism == "ramp":
+        if ramp is not None:
+            ramp = check_positive_float("ramp", ramp)
+        lengths = [0.0] + [ramp if ramp is not None else _default_ramp(result, P, i, j)
+                           for i, j in zip(tasks[:-1], tasks[1:])]
+        edges = np.concatenate([[0.0], switch_times, [t_end]])
+        run = _simulate_ramp(result, P, tasks, edges, impulse, input, points, blowup,
+                             lengths, SIM_RTOL, SIM_ATOL)
+        if controllers is not None:
+            run.t_desired, run.y_desired = linear_switching(P, controllers, tasks, edges,
+                                                            impulse, input, points)
+        run.risks = risks
+        return run
     state_map = None
     if mechanism == "matched":
         maps = matched_state_maps(result, P, zip(tasks[:-1], tasks[1:]))

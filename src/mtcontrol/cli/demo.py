@@ -137,6 +137,15 @@ def report(summary) -> str:
                      f"range covers a desired output of {real['output']:g} rad (margin "
                      f"{real['margin']:g}); rounding the state to float64 moves the plant "
                      f"output by up to {max(real['rounding_output']):.2g} rad.")
+    hardware = [r for r in cl["rows"] if "float32_absolute_error" in r]
+    if hardware:
+        lines.append("As implemented (absolute state, RK4 at dt = 1 ms, command offset "
+                     "calibrated on the discrete equilibrium), deviation from the linearized "
+                     "loop at the desired output: "
+                     + "; ".join(f"{r['plant']} {100 * r['float64_absolute_error']:.2g}% in "
+                                 f"float64, {100 * r['float32_absolute_error']:.3g}% in "
+                                 f"float32, {r['state_digits']:.0f} digits needed"
+                                 for r in hardware) + ".")
     lines.append("H2 err^2 = ||Sigma_i^D - Sigma_i^L||^2 of the controller (relative: over "
                  "||Sigma_i^D||^2); loop err^2 rel = closed-loop H2 error over the desired "
                  "loop's; peak differences are per unit impulse, relative to the desired "
