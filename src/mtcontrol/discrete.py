@@ -174,9 +174,12 @@ class DiscreteController:
         suffix = "f" if ctype == "float" else ""
         fmt = "{:.9g}" if ctype == "float" else "{:.17g}"
 
+        def literal(v):
+            text = fmt.format(float(v))
+            return (text if any(c in text for c in ".eEn") else text + ".0") + suffix
+
         def arr(values):
-            return "{" + ", ".join(fmt.format(float(v)) + suffix
-                                   for v in np.ravel(values)) + "}"
+            return "{" + ", ".join(literal(v) for v in np.ravel(values)) + "}"
 
         N, m, p, M = self.N, self.B.shape[1], self.C.shape[0], self.M
         log = "log1p" + suffix
@@ -211,7 +214,7 @@ static void {name}_rate(const {ctype} *x, const {ctype} *drive, const {ctype} *d
 
 /* x <- the state one sample later, for the input u held over the step. */
 void {name}_step({ctype} *x, const {ctype} *u, int task) {{
-    const {ctype} h = ({ctype}){fmt.format(self.dt)}{suffix};
+    const {ctype} h = {literal(self.dt)};
     const {ctype} *d = {name}_bias + task * {N};
     {ctype} drive[{N}], k1[{N}], k2[{N}], k3[{N}], k4[{N}], t[{N}];
     for (int i = 0; i < {N}; ++i) {{
