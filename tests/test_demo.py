@@ -9,8 +9,9 @@ import scipy.integrate
 
 from mtcontrol.cli import main
 from mtcontrol.cli.demo import report
+from mtcontrol.closed_loop_fit import fit_closed_loop
 from mtcontrol.demo import FILES, run_demo
-from mtcontrol.plants import PLANT_NAMES, benchmark_plants
+from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
 from mtcontrol.results import FitResult
 from mtcontrol.switching import DEFAULT_MECHANISM
 
@@ -26,19 +27,47 @@ def demo(tmp_path_factory):
     return out, run_demo(out)
 
 
+#: What the closed-loop fit guarantees on the Fig. 2 plants at N = 3, for every seed
+#: (benchmarks/demo_seeds.py, benchmarks/closed_loop_quality.py measure seeds 0-9): every
+#: loop stable, each within 2% of its desired loop in squared relative H2 distance, and
+#: their sum within 3%.
+LOOP_BAR, SUM_BAR = 0.02, 0.03
+
+
+def assert_demo_bars(errors):
+    assert max(errors) <= LOOP_BAR and sum(errors) <= SUM_BAR, errors
+
+
 @pytest.mark.slow
 def test_default_demo_stabilizes_every_loop_at_order_3(demo):
-    # The closed-loop fit's claim (mtcontrol.closed_loop_fit): at the default budget and
-    # seed one N = 3 controller keeps all four Fig. 2 loops stable -- every pole of
-    # every linearized neural loop in the open left half-plane -- and each loop within
-    # 5 % of its desired loop in squared H2 distance.
     _, summary = demo
     closed = summary["closed_loop_fit"]
     assert closed["stable"] is True
     assert summary["order_used"] == 3 and summary["attempts"][0]["N"] == 3
     for r in closed["rows"]:
         assert r["abscissa"] < 0, r["plant"]
-        assert r["loop_relative_error"] < 0.05, r["plant"]
+    assert_demo_bars([r["loop_relative_error"] for r in closed["rows"]])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_closed_loop_fit_meets_the_bars_on_other_seeds(seed):
+    # Not one optimum: what the fit guarantees holds on other seeds too, recomputed from
+    # the result with python-control alone (feedback loops, system_norm).
+    plants = benchmark_plants()
+    names = list(PLANT_NAMES)
+    K = benchmark_controllers(plants)
+    P, T = [plants[n] for n in names], [K[n] for n in names]
+    r = fit_closed_loop(T, P, 3, seed=seed, z_max=5.0)
+    errors = []
+    for p, t, lin in zip(P, r.targets, r.linearized()):
+        desired = control.feedback(p, control.ss(t.A, t.B, t.C, 0), sign=1)
+        neural = control.feedback(p, lin, sign=1)
+        assert np.linalg.eigvals(neural.A).real.max() < 0
+        errors.append(float(control.system_norm(desired - neural, 2) ** 2
+                            / control.system_norm(desired, 2) ** 2))
+    assert_demo_bars(errors)
+    np.testing.assert_allclose(errors, r.info["closed_loop_relative_errors"], rtol=1e-6)
 
 
 @pytest.mark.slow
