@@ -225,3 +225,20 @@ def test_the_closed_loop_objective_is_never_negative_on_rescaled_networks():
         assert np.all(errors >= 0)
         np.testing.assert_allclose(mtcontrol.loop_errors(r, P)["errors"], reference,
                                    rtol=1e-10)
+
+
+def test_files_that_mtcontrol_fit_writes_load_back(tmp_path):
+    # The loader once rejected its own file: a task cost 1.7e8 times smaller than the
+    # terms it is the difference of, checked at rtol 1e-6 against a recomputation less
+    # accurate than the stored value.
+    from mtcontrol.cli import main
+    out = tmp_path / "r.json"
+    assert main(["fit", "--random", "4", "--order", "3", "--out", str(out),
+                 "--no-progress"]) == 0
+    r = mtcontrol.FitResult.load(out)
+    ev = mtcontrol.evaluate_cost(r.controller.W, r.controller.B, r.controller.C, r.D, r.targets)
+    np.testing.assert_allclose(r.task_costs, np.maximum(ev.task_costs, 0), rtol=1e-12)
+    for S in GAUGES:
+        path = r.rescaled(S).save(tmp_path / "s.json")
+        back = mtcontrol.FitResult.load(path)
+        np.testing.assert_allclose(back.task_costs, r.task_costs, rtol=1e-10)
