@@ -12,7 +12,7 @@ import numpy as np
 from scipy.special import expit
 from scipy.special import logit as _logit
 
-__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
+__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse", "softplus_increment"]
 
 
 def softplus(s) -> np.ndarray:
@@ -78,3 +78,28 @@ def softplus_inverse(y) -> np.ndarray:
     """
     y = np.asarray(y, dtype=float)
     return y + np.log(-np.expm1(-y))
+
+
+def softplus_increment(z, s, sig_z=None, phi_z=None):
+    """``Phi(z + s) - Phi(z)`` without cancellation for small ``s``:
+    ``log1p(sigmoid(z) expm1(s))``; the plain difference where ``|s| > 1``.
+
+    Parameters
+    ----------
+    z : array_like
+        The point.
+    s : array_like
+        The increment.
+    sig_z, phi_z : array_like, optional
+        ``sigmoid(z)`` and ``softplus(z)``, when already known.
+
+    Returns
+    -------
+    ndarray
+    """
+    sig_z = sigmoid(z) if sig_z is None else sig_z
+    phi_z = softplus(z) if phi_z is None else phi_z
+    small = np.abs(s) <= 1.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        accurate = np.log1p(sig_z * np.expm1(np.where(small, s, 0.0)))
+    return np.where(small, accurate, softplus(z + s) - phi_z)

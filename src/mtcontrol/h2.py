@@ -35,9 +35,11 @@ def h2_squared(A, B, C) -> float:
 
 # -- well-scaled realizations -----------------------------------------------------------
 #: Newton iterations of the balancing (each minimizes a convex quadratic model; a few
-#: suffice from any start, two from a balanced one) and the accuracy they stop at.
+#: suffice from the log-magnitude start) and the accuracy they stop at: the exponents
+#: are rounded to integers, and a stopping test on the (gauge-invariant) step keeps
+#: the iteration equivariant, so a coarse minimizer suffices.
 _BALANCE_ITERATIONS = 60
-_BALANCE_TOL = 1e-8
+_BALANCE_TOL = 1e-3
 
 
 def _balancing_log_scale(a, b, c, tol=_BALANCE_TOL):
@@ -134,8 +136,6 @@ def balancing_exponents(A, B, C) -> np.ndarray:
     -------
     (..., n) ndarray of int
     """
-    # Rounded to powers of 2; the minimizer to many digits, so that a rescaled
-    # realization rounds alike.
     t = _balancing_log_scale(*_balancing_weights(A, B, C))
     return np.rint(t / np.log(2.0)).astype(int)
 
