@@ -239,7 +239,7 @@ def main(argv=None):
                 best = min([r["judged"]["sum"] for r in new + base])
                 long = None
                 if not args.no_long:
-                    b = closed_loop_budget(len(P), N)
+                    b = closed_loop_budget(len(P), N, K[0].ninputs, K[0].noutputs)
                     rl, secl = run_new(P, K, N, 1000, z_max, restarts=4 * b[0],
                                        open_loop_maxiter=2 * b[1], maxiter=2 * b[2])
                     long = {"seconds": secl, "judged": judge(rl, P)}

@@ -1,6 +1,7 @@
 """``mtcontrol demo --seed s`` for several seeds, judged from the files it writes.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/demo_seeds.py --seeds 0-5 [--json demo_seeds.json]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/demo_seeds.py --seeds 0-5 [--json out.json] \
+        [--keep runs/seed]
 
 For each seed the demo runs as a user would run it (a subprocess, its own output
 folder).  Then every loop is rebuilt from ``result.json`` alone (plants from
@@ -10,7 +11,8 @@ its squared relative H2 error recomputed by quadrature of the frequency response
 from ``summary.json``.  Printed per seed: stability, every loop's error, their sum, the
 default mechanism's worst error from 1 s after each switch, and the demo's time; then
 whether every seed meets the bars (every loop stable, each at most 2%, the sum at most
-3%, switching within 10%).
+3%, switching within 10%).  With ``--keep PREFIX`` the demo folders stay as
+``PREFIX<seed>`` (what ``nonlinear_controller.py`` reads).
 """
 
 from __future__ import annotations
@@ -64,13 +66,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=seeds_arg, default=seeds_arg("0-5"), help="e.g. 0-9")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--keep", default=None, metavar="PREFIX",
+                    help="keep each demo's folder as PREFIX<seed>")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
-            out = Path(tmp) / f"seed{seed}"
+            out = Path(f"{args.keep}{seed}" if args.keep else Path(tmp) / f"seed{seed}")
             t0 = time.perf_counter()
-            subprocess.run(["mtcontrol", "demo", "--seed", str(seed), "--out", str(out),
+            subprocess.run([sys.executable, "-m", "mtcontrol", "demo", "--seed", str(seed),
+                            "--out", str(out),
                             "--no-progress"], check=True, stdout=subprocess.DEVNULL)
             row = {"seed": seed, "wall": time.perf_counter() - t0, **judge(out)}
             rows.append(row)

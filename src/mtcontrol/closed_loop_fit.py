@@ -260,7 +260,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
     warm = MultiTaskObjective(objective.targets, N, weights="relative", z_max=z_max,
                               gain_penalty=objective.gain_penalty)
     record = MultiTaskObjective(objective.targets, N, weights=weights, z_max=z_max)
-    budget = closed_loop_budget(objective.M, N)
+    budget = closed_loop_budget(objective.M, N, objective.m, objective.p)
     restarts, open_loop_maxiter = restarts or budget[0], open_loop_maxiter or budget[1]
     maxiter = maxiter or budget[2]
     inits = [] if init is None else list(init) if isinstance(init, (list, tuple)) else [init]

@@ -190,7 +190,8 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     if plants is not None and max_memory != "auto":  # its open-loop stage: a lower bound
         ts = as_targets(targets)
         check_fit_memory([t.n for t in ts], N, ts[0].m, ts[0].p,
-                         restarts or closed_loop_budget(len(ts), N)[0], method, max_memory)
+                         restarts or closed_loop_budget(len(ts), N, ts[0].m, ts[0].p)[0], method,
+                         max_memory)
     if plants is not None:
         penalty = {} if gain_penalty is None else {"gain_penalty": gain_penalty}
         return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,

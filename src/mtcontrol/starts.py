@@ -253,16 +253,19 @@ def run_multistart(objective, x0, maxiter: int, *, callback=None):
 #: open_loop_maxiter, maxiter)`` (``P`` the parameters; the first row with ``P <= P_max``
 #: applies, ``None``: no limit): the open-loop stage's starts and iterations, and the
 #: iterations of the closed-loop refinement and of the last polishing stage, measured in
-#: ``benchmarks/closed_loop_quality.py``.
+#: ``benchmarks/closed_loop_quality.py``.  Small networks get twice the starts: the
+#: demo's four plants at N = 2 (16 parameters) have a wide basin at loop errors near 1,
+#: which 16 starts left on 2 of 5 seeds and 32 starts on none, at a few seconds.
 CLOSED_LOOP_BUDGETS = (
+    (20, 32, 400, 300),
     (None, 16, 400, 300),
 )
 
 
-def closed_loop_budget(M: int, N: int) -> tuple[int, int, int]:
+def closed_loop_budget(M: int, N: int, m: int = 1, p: int = 1) -> tuple[int, int, int]:
     """Default ``(restarts, open_loop_maxiter, maxiter)`` of :func:`mtcontrol.fit_closed_loop`
-    for ``M`` tasks and order ``N`` (:data:`CLOSED_LOOP_BUDGETS`)."""
-    P = N * N + 2 * N + M * N
+    for ``M`` tasks, order ``N``, ``m`` inputs and ``p`` outputs (:data:`CLOSED_LOOP_BUDGETS`)."""
+    P = N * N + N * m + p * N + M * N
     for p_max, restarts, open_loop_maxiter, maxiter in CLOSED_LOOP_BUDGETS:
         if p_max is None or P <= p_max:
             return restarts, open_loop_maxiter, maxiter

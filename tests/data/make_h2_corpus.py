@@ -26,7 +26,7 @@ from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plant
 
 #: The fits are made without the conditioning term, which keeps networks small: these
 #: are the badly scaled networks the numerics must still get right.
-UNPENALIZED = {}
+UNPENALIZED = {"search_gain_penalty": 0.0}
 
 GAUGES = {"as fitted": 1.0, "2^20": 2.0 ** 20,
           "[2^-10, 1, 2^10]": [2.0 ** -10, 1.0, 2.0 ** 10],
