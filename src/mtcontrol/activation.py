@@ -12,7 +12,7 @@ import numpy as np
 from scipy.special import expit
 from scipy.special import logit as _logit
 
-__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
+__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse", "softplus_increment"]
 
 
 def softplus(s) -> np.ndarray:
@@ -78,3 +78,24 @@ def softplus_inverse(y) -> np.ndarray:
     """
     y = np.asarray(y, dtype=float)
     return y + np.log(-np.expm1(-y))
+
+
+def softplus_increment(z, s, sig_z, phi_z) -> np.ndarray:
+    """``softplus(z + s) - softplus(z)`` without cancellation for small ``s``:
+    ``log1p(sigmoid(z) expm1(s))``; the plain difference where ``|s| > 1``.
+
+    Parameters
+    ----------
+    z, s : ndarray
+        The base point and the increment.
+    sig_z, phi_z : ndarray
+        ``sigmoid(z)`` and ``softplus(z)``, computed once by the caller.
+
+    Returns
+    -------
+    ndarray
+    """
+    small = np.abs(s) <= 1.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        accurate = np.log1p(sig_z * np.expm1(np.where(small, s, 0.0)))
+    return np.where(small, accurate, softplus(z + s) - phi_z)
