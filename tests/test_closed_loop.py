@@ -103,7 +103,7 @@ def test_nonlinear_loop_converges_to_linearized_linearly_in_size():
     y_lin = impulse_response(neural_loop(plant, neural, d), T)[:, 0]
     diffs = []
     for size in (1e-6, 1e-7, 1e-8):
-        y = nonlinear_impulse_response(plant, neural, d, T, size=size, x_eq=x_eq)[:, 0]
+        y = nonlinear_impulse_response(plant, neural, d, T, size=size, x_eq=x_eq).y[0]
         diffs.append(np.max(np.abs(y - y_lin)) / np.max(np.abs(y_lin)))
     assert diffs[-1] < 1e-4
     for big, small in zip(diffs, diffs[1:]):
@@ -117,7 +117,7 @@ def test_nonlinear_divergence_is_reported_as_nan():
     assert spectral_abscissa(neural_loop(PLANTS["bicycle"], neural, d)) > 0
     y = nonlinear_impulse_response(PLANTS["bicycle"], neural, d, np.linspace(0, 20, 201),
                                    size=1e-3, x_eq=x_eq, blowup=1e3)
-    assert np.isnan(y[-1, 0]) and np.isfinite(y[0, 0])
+    assert np.isnan(y.y[0, -1]) and np.isfinite(y.y[0, 0]) and y.diverged_at > 0
 
 
 # -- switching ---------------------------------------------------------------------
@@ -137,16 +137,17 @@ def test_switching_state_is_continuous_and_only_the_bias_changes():
         end = np.flatnonzero(run.segment == k - 1)[-1]
         start = np.flatnonzero(run.segment == k)[0]
         assert run.t[end] == run.t[start]
-        np.testing.assert_array_equal(run.x[end], run.x[start])
+        np.testing.assert_array_equal(run.network_states[:, end], run.network_states[:, start])
         # The command switches its offset with the bias: C x - C x_eq,i.
         x_eq = [neural.equilibrium(b) for b in biases]
-        np.testing.assert_allclose(run.u[start], neural.C @ (run.x[start] - x_eq[tasks[k]]),
+        np.testing.assert_allclose(run.u[:, start],
+                                   neural.C @ (run.network_states[:, start] - x_eq[tasks[k]]),
                                    atol=1e-12)
-    assert run.y_desired.shape == (600, 1)
+    assert run.desired.y.shape == (1, 600)
     # Before the first switch the desired run is the desired loop's impulse response.
     desired = feedback_loop(PLANTS["pendulum"], CONTROLLERS["pendulum"])
-    np.testing.assert_allclose(run.y_desired[:200, 0] / 1e-7,
-                               impulse_response(desired, run.t_desired[:200])[:, 0],
+    np.testing.assert_allclose(run.desired.y[0, :200] / 1e-7,
+                               impulse_response(desired, run.desired.t[:200])[:, 0],
                                rtol=1e-7, atol=1e-9)
 
 
@@ -156,7 +157,8 @@ def test_switching_between_identical_tasks_has_no_transient():
     run = simulate_segments(neural, np.stack([d, d]), [PLANTS["pendulum"]] * 2, [0, 1, 0],
                              [1.0, 2.0], 3.0, impulse=0.0, points=50)
     assert np.max(np.abs(run.y)) < 1e-12
-    np.testing.assert_allclose(run.x, np.broadcast_to(neural.equilibrium(d), run.x.shape),
+    x = run.network_states
+    np.testing.assert_allclose(x, np.broadcast_to(neural.equilibrium(d)[:, None], x.shape),
                                atol=1e-10)
 
 
@@ -168,7 +170,7 @@ def test_switching_reports_divergence():
                              impulse=1e-3, blowup=1.0)
     assert run.diverged_at is not None and run.diverged_at > 1.0
     assert run.t[-1] == run.diverged_at                      # the run ends at the event
-    assert np.max(np.abs(run.y[-1])) <= 1.0 + 1e-9
+    assert np.max(np.abs(run.y[:, -1])) <= 1.0 + 1e-9
 
 
 def test_switching_bad_input():

@@ -125,10 +125,10 @@ def test_every_run_records_its_bias_and_resets():
         for mechanism in MECHANISMS:
             run = simulate_switching(r, P, [0, 1], [2.0], 4.0, impulse=1e-6,
                                      mechanism=mechanism, points=50, ramp=0.5)
-            assert run.bias.shape == (run.t.size, 2)
+            assert run.bias.shape == (2, run.t.size)
             first = run.segment == 0
-            np.testing.assert_allclose(run.bias[first], np.broadcast_to(r.bias[0],
-                                                                        run.bias[first].shape))
+            np.testing.assert_allclose(run.bias[:, first].T,
+                                       np.broadcast_to(r.bias[0], (first.sum(), 2)))
             if mechanism in BIAS_ONLY:
                 assert run.resets == []
             else:
@@ -137,9 +137,9 @@ def test_every_run_records_its_bias_and_resets():
     run = simulate_switching(r, P, [0, 1], [2.0], 4.0, impulse=1e-6, mechanism="ramp",
                              points=200, ramp=1.0, warn=False)
     after = run.segment == 1
-    np.testing.assert_allclose(run.bias[after][0], r.bias[0], atol=1e-6)
-    np.testing.assert_allclose(run.bias[after][-1], r.bias[1], atol=1e-12)
-    assert np.max(np.abs(np.diff(run.bias[after], axis=0))) < 0.05 * np.max(
+    np.testing.assert_allclose(run.bias[:, after][:, 0], r.bias[0], atol=1e-6)
+    np.testing.assert_allclose(run.bias[:, after][:, -1], r.bias[1], atol=1e-12)
+    assert np.max(np.abs(np.diff(run.bias[:, after].T, axis=0))) < 0.05 * np.max(
         np.abs(r.bias[1] - r.bias[0]))
 
 
@@ -154,7 +154,7 @@ def test_a_slow_ramp_between_tasks_that_stabilize_each_other_tracks():
     run = simulate_switching(r, P, [0, 1], [3.0], 8.0, impulse=1e-4, mechanism="ramp",
                              controllers=r.linearized(), points=300)
     assert run.diverged_at is None and run.resets == []
-    assert np.max(np.abs(run.y)) < 10 * np.max(np.abs(run.y_desired))
+    assert np.max(np.abs(run.y)) < 10 * np.max(np.abs(run.desired.y))
 
 
 def test_an_unstable_path_has_no_safe_ramp_time():

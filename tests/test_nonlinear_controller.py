@@ -99,7 +99,7 @@ def ranges():
 def deviation(result, i, size):
     y_l = impulse_response(loops(result, plants(), desired=False)[i], T)[:, 0]
     y_n = nonlinear_impulse_response(plants()[i], result.controller, result.bias[i], T,
-                                     size=size, x_eq=result.x_eq[i])[:, 0]
+                                     size=size, x_eq=result.x_eq[i]).y[0]
     return np.max(np.abs(y_n - y_l)) / np.max(np.abs(y_l))
 
 
@@ -162,8 +162,9 @@ def test_transfer_keeps_the_command_continuous_and_tracks():
     for k in (1, 2):
         end = np.flatnonzero(run.segment == k - 1)[-1]
         start = np.flatnonzero(run.segment == k)[0]
-        np.testing.assert_allclose(run.u[start], run.u[end], rtol=1e-12, atol=0)
-        np.testing.assert_allclose(run.x[start] - run.x[end],
+        np.testing.assert_allclose(run.u[:, start], run.u[:, end], rtol=1e-12, atol=0)
+        x = run.network_states
+        np.testing.assert_allclose(x[:, start] - x[:, end],
                                    r.x_eq[run.tasks[k]] - r.x_eq[run.tasks[k - 1]], rtol=1e-9)
     fig = tracking(run)
     assert abs(fig["peak_ratio"] - 1) < 0.01 and max(fig["error"]) < 0.01

@@ -198,6 +198,10 @@ def fit_fields(data) -> dict:
     info = data.get("info", {})
     if not isinstance(info, dict):
         raise InvalidInputError("field 'info' must be an object")
+    sign = info.get("sign", 1)
+    if isinstance(sign, bool) or sign not in (1, -1):
+        raise InvalidInputError(f"field 'info'['sign'] (the loop convention of a closed-loop "
+                                f"fit) must be 1 or -1, got {sign!r}")
     return dict(
         cost=_number(data, "cost"), task_costs=task_costs, W=W, B=B, C=C,
         pre_activation=z, targets=targets, weights=weights, z_max=z_max,

@@ -14,7 +14,18 @@ from ._defaults import WEIGHT_LIMIT, Z_MAX_LIMIT
 from .exceptions import InvalidInputError
 
 __all__ = ["check_positive_int", "check_seed", "check_positive_float", "check_choice",
-           "check_gain_penalty", "check_z_max", "check_index", "check_times", "check_weights"]
+           "check_gain_penalty", "check_z_max", "check_index", "check_times", "check_weights",
+           "check_sign", "SIGNS", "convention"]
+
+#: The loop conventions ``u = sign K(s) y``: the controller's output times ``sign`` is
+#: the plant input (``control.feedback(plant, controller, sign=sign)``).
+SIGNS = {1: "u = +K(s) y, mtcontrol's convention",
+         -1: "u = -K(s) y, python-control's feedback(P, K)"}
+
+
+def convention(sign: int) -> str:
+    """``"sign=+1 (u = +K(s) y, mtcontrol's convention)"`` or its ``-1`` counterpart."""
+    return f"sign={sign:+d} ({SIGNS[sign]})"
 
 
 def check_positive_int(name: str, value, minimum: int = 1) -> int:
@@ -62,6 +73,16 @@ def check_gain_penalty(value, name: str = "gain_penalty") -> float:
     if not (value >= 0 and math.isfinite(value)):
         raise InvalidInputError(f"{name} must be a finite number >= 0, got {value!r}")
     return value
+
+def check_sign(value, name: str = "sign") -> int:
+    """A loop convention: ``+1`` or ``-1`` (:data:`SIGNS`; integral floats accepted)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be +1 or -1, got {type(value).__name__} {value!r}")
+    if value not in (1, -1):
+        raise InvalidInputError(f"{name} must be +1 ({SIGNS[1]}) or -1 ({SIGNS[-1]}), "
+                                f"got {value!r}")
+    return int(value)
+
 
 def check_z_max(name: str, value) -> float:
     """A bound on the pre-activations: a positive number up to ``Z_MAX_LIMIT``, or inf."""

@@ -40,16 +40,25 @@ from threadpoolctl import threadpool_limits
 
 from ._defaults import SEARCH_GAIN_PENALTY, Z_MAX
 from ._progress import progress_callback
-from ._validation import check_gain_penalty, check_positive_int, check_seed
+from ._validation import check_gain_penalty, check_positive_int, check_seed, check_sign
 from .activation import sigmoid
 from .closed_loop_objective import ClosedLoopObjective
 from .controller import NeuralController
 from .exceptions import InvalidInputError
-from .loops import conditioning, dynamic_range_estimate, loop_errors
+from .loops import (
+    as_plants,
+    check_desired_loops,
+    conditioning,
+    dynamic_range_estimate,
+    loop_errors,
+    signed,
+    with_sign,
+)
 from .multitask_objective import MultiTaskObjective
 from .optimize import batch_bfgs, batch_trust_region, halving_schedule
 from .results import STATUS_MESSAGES, FitResult
 from .starts import closed_loop_budget, initial_point, multistart_starts, run_multistart
+from .targets import as_targets
 
 __all__ = ["fit_closed_loop", "closed_loop_info"]
 
@@ -165,7 +174,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
                     weights="relative", z_max=Z_MAX, gain_penalty=0.0,
                     search_gain_penalty=SEARCH_GAIN_PENALTY, init=None, progress=False,
                     stage_iter=30, max_stages=12, open_loop_maxiter=None,
-                    dynamic_range_slack=None) -> FitResult:
+                    dynamic_range_slack=None, sign=1) -> FitResult:
     """Fit the neural controller so that its closed loops match the desired closed loops.
 
     Minimizes the :class:`ClosedLoopObjective` (the H2 distance between the loop of
@@ -208,7 +217,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
         and plant sets in ``benchmarks/closed_loop_quality.py``); 0: none.
     init : FitResult, mapping or list of them, optional
         Extra starts (see :func:`~mtcontrol.starts.initial_point`), beside the open-loop
-        stage's.
+        stage's, in the convention ``sign``.
     progress : bool or None
         Show a progress bar (``None``: only on a terminal).
     stage_iter, max_stages : int
@@ -221,13 +230,20 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
         times the best, return the one whose worst loop has the largest
         :func:`~mtcontrol.loops.dynamic_range_estimate` (default: the best cost).
         ``info["selection"]`` records the candidates.
+    sign : {1, -1}
+        The loop convention ``u = sign K(s) y`` of the desired controllers: ``+1``
+        (mtcontrol's) or ``-1`` (python-control's ``feedback(P, K)``, for which an LQG
+        written the python-control way, output ``+K x_hat``, is designed).  The fitted
+        network stands in for the targets in the same convention (its linearizations
+        approximate them); the result records it (``info["sign"]``), and the functions
+        that close its loops use it (:func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
     FitResult
         ``cost`` and ``task_costs`` are the controllers' (open-loop) H2 errors, as for
-        every fit; ``method`` is ``"closed-loop"`` and ``info`` holds the closed-loop
-        figures of :func:`closed_loop_info` (recomputed on the accurate path),
+        every fit; ``method`` is ``"closed-loop"`` and ``info`` holds ``sign``, the
+        closed-loop figures of :func:`closed_loop_info` (recomputed on the accurate path),
         ``gain_penalty``, ``starts``, ``stabilized_starts``, ``restart_costs`` (the
         final closed-loop objective of every refined run), ``verified_costs``,
         ``schedule``, ``continuation_iterations``, ``restarts``, ``maxiter`` and
@@ -252,6 +268,13 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
     gain_penalty = check_gain_penalty(gain_penalty)
     search_weight = max(check_gain_penalty(search_gain_penalty, "search_gain_penalty"),
                         gain_penalty)
+    sign = check_sign(sign)
+    # The fit runs in mtcontrol's convention: for sign = -1 on the controllers
+    # (A, B, -C), which give the same loops; the result is negated back at the end.
+    targets = as_targets(targets)
+    check_desired_loops(as_plants(plants, len(targets), m=targets[0].m, p=targets[0].p),
+                        targets, sign)
+    targets = [signed(t, sign) for t in targets]
     objective = ClosedLoopObjective(targets, plants, N, weights=weights, z_max=z_max,
                                     gain_penalty=search_weight)
     final = objective.with_gain_penalty(gain_penalty)
@@ -264,7 +287,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
     restarts, open_loop_maxiter = restarts or budget[0], open_loop_maxiter or budget[1]
     maxiter = maxiter or budget[2]
     inits = [] if init is None else list(init) if isinstance(init, (list, tuple)) else [init]
-    extra = [initial_point(warm, i) for i in inits]
+    extra = [initial_point(warm, _signed_init(i, sign)) for i in inits]
     rng = np.random.default_rng(seed)
     schedule = penalty_schedule(search_weight, gain_penalty) if search_weight else []
     info = {"restarts": restarts, "maxiter": maxiter, "open_loop_maxiter": open_loop_maxiter,
@@ -320,7 +343,21 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
         result.success, result.status = False, 2
         result.message = (f"{STATUS_MESSAGES[2]}; returned the best open-loop start, whose "
                           f"loops are NOT all stable (largest pole real parts {abscissa})")
-    return result
+    return with_sign(result, sign)
+
+
+def _signed_init(init, sign):
+    """A start given in the convention ``sign``, in mtcontrol's (its ``C`` negated for
+    ``-1``)."""
+    if sign == 1:
+        return init
+    if isinstance(init, FitResult):
+        c = init.controller
+        return {"W": c.W, "B": c.B, "C": -c.C, "pre_activation": init.pre_activation}
+    try:
+        return {**init, "C": -np.asarray(init["C"], dtype=float)}
+    except (KeyError, TypeError):
+        return init      # initial_point says what is missing
 
 
 def _select_dynamic_range(objective, X, costs, slack):

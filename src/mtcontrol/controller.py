@@ -22,6 +22,7 @@ import numpy as np
 
 from .activation import logit, sigmoid, softplus
 from .exceptions import EquilibriumError, InvalidInputError
+from .iosys import NeuralIOSystem
 
 __all__ = ["NeuralController", "EquilibriumInfo"]
 
@@ -146,7 +147,7 @@ class NeuralController:
         return self.W @ np.asarray(x, dtype=float) + d
 
     def dynamics(self, x, u, d) -> np.ndarray:
-        """Right-hand side ``-x + Phi(W x + d) + B u`` (paper eq. 1).
+        """Right-hand side ``-x + Phi(W x + d) + B u`` (paper, equation 1).
 
         Parameters
         ----------
@@ -216,7 +217,7 @@ class NeuralController:
         return tol * (1 + xm) + floor
 
     def equilibrium(self, d, x0=None, *, tol=1e-12, maxiter=100, full_output=False):
-        """Solve ``x_eq = Phi(W x_eq + d)`` (paper eq. 2) for a fixed bias ``d``.
+        """Solve ``x_eq = Phi(W x_eq + d)`` (paper, equation 2) for a fixed bias ``d``.
 
         The equilibrium of :meth:`equilibrium_info`, which says how it was found.
 
@@ -251,7 +252,7 @@ class NeuralController:
         return info.x
 
     def equilibrium_info(self, d, x0=None, *, tol=1e-12, maxiter=100) -> EquilibriumInfo:
-        """Solve ``x_eq = Phi(W x_eq + d)`` (paper eq. 2) and say how.
+        """Solve ``x_eq = Phi(W x_eq + d)`` (paper, equation 2) and say how.
 
         Newton's method on ``F(x) = x - Phi(W x + d)`` with backtracking, from ``x0``
         (default ``Phi(d)``).  If it fails, a damped fixed-point iteration
@@ -350,7 +351,7 @@ class NeuralController:
         return -np.eye(self.N) + np.asarray(D, dtype=float)[:, None] * self.W
 
     def linearize(self, d, x_eq=None, name=None) -> control.StateSpace:
-        """The linearization ``(-I + D W, B, C)`` about the equilibrium for ``d`` (eq. 3).
+        """The linearization ``(-I + D W, B, C)`` about the equilibrium for ``d`` (equation 3).
 
         It lives in deviation coordinates ``dx = x - x_eq``, ``dy = y - C x_eq``.
 
@@ -416,13 +417,18 @@ class NeuralController:
         return z - x_eq @ self.W.T, x_eq
 
     # -- python-control interop -------------------------------------------------------
-    def to_nlsys(self, d, x_eq=None, name=None) -> control.NonlinearIOSystem:
+    def to_nlsys(self, d, x_eq=None, name=None, *, inputs=None, outputs=None, states=None,
+                 sign=1) -> NeuralIOSystem:
         """The nonlinear controller for bias ``d`` as a ``control.NonlinearIOSystem``.
 
-        Its input is ``u`` (m), its state ``x`` (N) and its output the command
-        ``y - C x_eq`` (p), which is zero at rest: the desired controllers it stands in
-        for have zero output at their equilibrium.  Start simulations at ``x_eq``
-        (attribute ``x_eq`` of the returned system's ``params``).
+        Its input is the plant output ``y`` (m), its state the network's absolute state
+        ``x`` (N) and its output the command ``u = sign (C x - C x_eq)`` (p), which is
+        zero at rest: the desired controllers it stands in for have zero output at their
+        equilibrium.  Start simulations at ``x_eq``.  The bias and the equilibrium are
+        the system's parameters ``d`` and ``x_eq``; parameters passed to
+        python-control's functions (``params={"d": ..., "x_eq": ...}``) take effect
+        (:class:`NeuralIOSystem`).  :meth:`mtcontrol.FitResult.to_nlsys` selects one of
+        a fit's tasks instead.
 
         Parameters
         ----------
@@ -431,24 +437,21 @@ class NeuralController:
         x_eq : (N,) array_like, optional
             The equilibrium, if known; otherwise it is solved for (:meth:`equilibrium`).
         name : str, optional
-            Name of the returned system.
+            Name of the returned system (default ``"neural"``).
+        inputs, outputs, states : list of str, optional
+            Signal names (default :func:`default_labels`).
+        sign : {1, -1}
+            The loop convention (:mod:`mtcontrol.loops`): the output is the plant input.
 
         Returns
         -------
-        control.NonlinearIOSystem
+        NeuralIOSystem
         """
         d = self._bias(d)
-        if x_eq is None:
-            x_eq = self.equilibrium(d)
-        offset = self.C @ x_eq
-
-        def updfcn(t, x, u, params):
-            return self.dynamics(x, u, d)
-
-        def outfcn(t, x, u, params):
-            return self.C @ x - offset
-
-        return control.nlsys(
-            updfcn, outfcn, states=self.N, inputs=self.m, outputs=self.p,
-            name=name, params={"d": d.copy(), "x_eq": np.array(x_eq, dtype=float)},
-        )
+        x_eq = self.equilibrium(d) if x_eq is None else np.array(x_eq, dtype=float)
+        if x_eq.shape != (self.N,) or not np.all(np.isfinite(x_eq)):
+            raise InvalidInputError(f"x_eq must be {self.N} finite numbers, got shape "
+                                    f"{x_eq.shape}")
+        return NeuralIOSystem(self, d[None], x_eq[None], params={"d": d, "x_eq": x_eq},
+                              name=name, inputs=inputs, outputs=outputs, states=states,
+                              sign=sign)

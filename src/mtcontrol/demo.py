@@ -1,4 +1,4 @@
-"""The paper's Fig. 2 example end to end (``mtcontrol demo``, :func:`run_demo`).
+"""The paper's Figure 2 example end to end (``mtcontrol demo``, :func:`run_demo`).
 
 One neural controller of order ``N`` (3, as in the paper) for four plants -- an
 aircraft, a pendulum, a pendulum with friction and a bicycle -- switched between them
@@ -243,7 +243,7 @@ def evaluate(result, plants, names, T, delta, *, ranges=None):
             gain = pre_activation_peak(plants[i], c, result.D[i], T)
             size = delta / gain if gain > 0 else delta
         y_n = nonlinear_impulse_response(plants[i], c, result.bias[i], T, size=size,
-                                         x_eq=result.x_eq[i], blowup=1e6)[:, 0]
+                                         x_eq=result.x_eq[i], blowup=1e6).y[0]
         peak_d = float(np.max(np.abs(y_d)))
         diverged = bool(np.any(np.isnan(y_n)))
         nl_diff = float(np.nanmax(np.abs(y_n - y_l))) if not diverged else math.inf
@@ -326,6 +326,6 @@ def switching_run(result, plants, targets, names, *, output=DEFAULT_OUTPUT):
     return {"sequence": list(SWITCH_SEQUENCE), "switch_times": switch_times.tolist(),
             "t_end": SEGMENT * len(tasks), "output": output, "impulse_size": size,
             "settle": SETTLE,
-            "peak_output_desired": float(np.max(np.abs(runs[MECHANISMS[0]].y_desired))),
+            "peak_output_desired": float(np.max(np.abs(runs[MECHANISMS[0]].desired.y))),
             "command_step_at_switch": [r.get("command_step") for r in risks[1:]],
             "mechanisms": figures, "runs": runs}

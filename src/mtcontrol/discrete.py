@@ -23,9 +23,9 @@ import math
 import numpy as np
 import scipy.linalg
 
-from ._validation import check_index, check_positive_float, check_positive_int
+from ._validation import check_index, check_positive_float, check_positive_int, check_sign
 from .exceptions import InvalidInputError
-from .loops import as_plants, feedback_loop, neural_loop
+from .loops import as_plants, feedback_loop, neural_loop, result_sign
 from .lti import impulse_response, spectral_abscissa
 
 __all__ = ["DiscreteController", "simulate_discrete", "loop_deviation", "state_digits",
@@ -250,7 +250,7 @@ def _plant_step(plant, dt):
 
 
 def simulate_discrete(controller: DiscreteController, plant, task, impulse, t_end, *,
-                      input=0, digits=None, blowup=1e6):
+                      input=0, digits=None, blowup=1e6, sign=1):
     """The sampled-data loop: the plant (exact ZOH, float64) with the discrete network.
 
     At every sample the plant output ``y = C_p x_p`` enters the network, whose state
@@ -280,6 +280,9 @@ def simulate_discrete(controller: DiscreteController, plant, task, impulse, t_en
     blowup : float
         A run stops once ``max |x_p|`` exceeds ``blowup`` times its initial value (its
         remaining outputs are ``nan``).
+    sign : {1, -1}
+        The loop convention: the plant input is ``sign`` times the command
+        (:mod:`mtcontrol.loops`).
 
     Returns
     -------
@@ -289,6 +292,7 @@ def simulate_discrete(controller: DiscreteController, plant, task, impulse, t_en
         Plant outputs.
     """
     P = as_plants([plant])[0]
+    sign = check_sign(sign)
     task = check_index("task", task, controller.M, "tasks")
     input = check_index("input", input, P.B.shape[1], "plant inputs")
     levels = [None] if digits is None or np.isscalar(digits) else list(digits)
@@ -309,7 +313,7 @@ def simulate_discrete(controller: DiscreteController, plant, task, impulse, t_en
     for k in range(steps + 1):
         out = x_p @ P.C.T
         y[alive, k] = out[alive]
-        u = (x @ controller.C.T - controller.offsets[task]).astype(float)
+        u = sign * (x @ controller.C.T - controller.offsets[task]).astype(float)
         x_p = x_p @ Phi.T + u @ Gamma.T
         x = controller.step_batch(x, out, task)
         if rounded.any():
@@ -333,7 +337,7 @@ def _round_significant(x, digits):
 
 
 def loop_deviation(result, plant, task, controller: DiscreteController, impulse, t_end,
-                   *, input=0, digits=None):
+                   *, input=0, digits=None, sign=None):
     """``max |y - y_linearized| / max |y_linearized|`` of the sampled-data loop
     (:func:`simulate_discrete`) against the continuous linearized loop at the sample
     times; ``inf`` where a run diverged.  A sequence of ``digits`` gives one deviation
@@ -357,14 +361,18 @@ def loop_deviation(result, plant, task, controller: DiscreteController, impulse,
         Plant input of the impulse.
     digits : int or sequence of int, optional
         As in :func:`simulate_discrete`.
+    sign : {1, -1}, optional
+        The loop convention (default: the one the fit recorded,
+        :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
     float or (L,) ndarray
     """
+    sign = result_sign(result, sign)
     t, y = simulate_discrete(controller, plant, task, impulse, t_end, input=input,
-                             digits=digits)
-    lin = neural_loop(plant, result.controller, D=result.D[task])
+                             digits=digits, sign=sign)
+    lin = neural_loop(plant, result.controller, D=result.D[task], sign=sign)
     y_l = impulse * impulse_response(lin, t, input=input)
     Y = y if y.ndim == 3 else y[None]
     with np.errstate(invalid="ignore"):
@@ -374,7 +382,7 @@ def loop_deviation(result, plant, task, controller: DiscreteController, impulse,
 
 
 def state_digits(result, plants, *, output=0.05, controllers=None, dt=1e-3, t_end=10.0,
-                 tol=0.01, input=0, impulses=None):
+                 tol=0.01, input=0, impulses=None, sign=None):
     """The significant digits each loop's absolute network state must carry.
 
     For task ``i`` the sampled-data loop (:func:`simulate_discrete`, float64 with the
@@ -404,16 +412,20 @@ def state_digits(result, plants, *, output=0.05, controllers=None, dt=1e-3, t_en
         Plant input of the impulses.
     impulses : (M,) array_like, optional
         The impulses instead of ``output``.
+    sign : {1, -1}, optional
+        The loop convention (default: the one the fit recorded,
+        :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
     (M,) ndarray
     """
+    sign = result_sign(result, sign)
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
     controllers = result.targets if controllers is None else list(controllers)
     T = np.linspace(0.0, t_end, 1001)
     if impulses is None:
-        impulses = [output / np.max(np.abs(impulse_response(feedback_loop(Pi, K), T,
+        impulses = [output / np.max(np.abs(impulse_response(feedback_loop(Pi, K, sign=sign), T,
                                                             input=input)))
                     for Pi, K in zip(P, controllers)]
     c = result.controller
@@ -421,10 +433,10 @@ def state_digits(result, plants, *, output=0.05, controllers=None, dt=1e-3, t_en
     levels = np.arange(3, 17)
     out = np.full(result.M, np.inf)
     for i, Pi in enumerate(P):
-        if spectral_abscissa(neural_loop(Pi, c, D=result.D[i])) >= 0:
+        if spectral_abscissa(neural_loop(Pi, c, D=result.D[i], sign=sign)) >= 0:
             continue
         dev = loop_deviation(result, Pi, i, network, impulses[i], t_end, input=input,
-                             digits=levels)
+                             digits=levels, sign=sign)
         ok = dev <= tol
         # The smallest k from which every larger one holds too.
         failing = np.flatnonzero(~ok)

@@ -111,7 +111,7 @@ class PaperCoordinates:
 
 def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=None,
         weights=None, z_max=Z_MAX, gain_penalty=None, init=None, plants=None, progress=False,
-        max_memory="auto") -> FitResult:
+        max_memory="auto", sign=None) -> FitResult:
     """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
 
     Parameters
@@ -160,6 +160,10 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         Refuse, before any work, a fit whose estimated memory
         (:func:`mtcontrol._memory.fit_memory_estimate`) exceeds this many bytes;
         ``"auto"`` is the memory available now, ``None`` skips the check.
+    sign : {1, -1}, optional
+        With ``plants``: the loop convention of the targets (default ``+1``,
+        :func:`mtcontrol.fit_closed_loop`); without plants no loop is formed and it may
+        not be given.
 
     Returns
     -------
@@ -184,6 +188,10 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     z_max = check_z_max("z_max", z_max)
     memory_limit(max_memory)  # its value checked even where it is not used
     check_weights(weights)
+    if plants is None and sign is not None:
+        raise InvalidInputError("sign= applies to closed-loop fits: give plants= as well (an "
+                                "open-loop fit forms no loop; its loops take sign= where "
+                                "they are formed, e.g. mtcontrol.loop_errors)")
     if plants is not None and method != DEFAULT_METHOD:
         raise InvalidInputError(f"method={method!r} applies to open-loop fits: with plants= "
                                 "the closed-loop fit (mtcontrol.fit_closed_loop) runs")
@@ -195,7 +203,8 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         penalty = {} if gain_penalty is None else {"gain_penalty": gain_penalty}
         return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
                                restarts=restarts, weights=weights, z_max=z_max,
-                               init=init, progress=progress, **penalty)
+                               init=init, progress=progress,
+                               sign=1 if sign is None else sign, **penalty)
     targets = as_targets(targets)
     if method == "multistart":
         budget = default_budget(len(targets), N)

@@ -39,7 +39,7 @@ def _save(fig: Figure, path, dpi=150) -> None:
 
 def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str | None = None,
              reference=None, path=None) -> Figure:
-    """A box plot per group, in the format of the paper's Figs. 3 and 4.
+    """A box plot per group, in the format of the paper's Figures 3 and 4.
 
     Parameters
     ----------
@@ -92,7 +92,7 @@ def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str 
 
 
 def mean_plot(M, cost, bound, *, reference=None, title: str | None = None, path=None) -> Figure:
-    """Fig. 5: mean fitted cost (red) and mean Theorem 3 bound (blue) against ``M``.
+    """Figure 5: mean fitted cost (red) and mean Theorem 3 bound (blue) against ``M``.
 
     Parameters
     ----------
@@ -183,8 +183,8 @@ def switching_plot(path, sw, labels, N) -> Figure:
     fig = Figure(figsize=(10, 4.8))
     ax = fig.subplots()
     first = next(iter(runs.values()))
-    y_d = first.y_desired[:, 0]
-    ax.plot(first.t_desired, y_d, color=BLUE, lw=2.4, label="desired controllers (switched)")
+    y_d = first.desired.y[0]
+    ax.plot(first.desired.t, y_d, color=BLUE, lw=2.4, label="desired controllers (switched)")
     styles = {"matched": (RED, "-", "bias + state mapped to the new task (default)"),
               "transfer": ("#2ca02c", "-.", "bias + bumpless state transfer"),
               "ramp": ("#9467bd", ":", "bias alone, ramped, no reset"),
@@ -196,7 +196,7 @@ def switching_plot(path, sw, labels, N) -> Figure:
         worst = max(f["error"][1:]) if len(f["error"]) > 1 else f["error"][0]
         outcome = (f"diverges at t = {f['diverged_at']:.3g} s" if f["diverged_at"] is not None
                    else f"within {100 * worst:.2g}% from {sw['settle']:g} s after each switch")
-        ax.plot(run.t, run.y[:, 0], color=color, lw=1.3, ls=ls,
+        ax.plot(run.t, run.y[0], color=color, lw=1.3, ls=ls,
                 label=f"neural, N = {N}, {text}: {outcome}")
         if f["diverged_at"] is not None:
             ax.annotate("diverges", xy=(f["diverged_at"], hi), color=color, fontsize=9,

@@ -34,7 +34,7 @@ import scipy.linalg
 from ._validation import check_index, check_positive_float, check_positive_int, check_times
 from .discrete import state_digits
 from .exceptions import InvalidInputError
-from .loops import as_plants, feedback_loop, loops
+from .loops import as_plants, check_desired_loops, feedback_loop, loops, positive, result_sign
 from .lti import impulse_response, spectral_abscissa, time_grid
 from .simulation import nonlinear_impulse_response, pre_activation_peak
 
@@ -118,7 +118,7 @@ class LinearRange:
 def _deviation(plant, result, i, T, y_l, size):
     """``max |y_nonlinear / size - y_linearized| / max |y_linearized|`` (inf if it diverged)."""
     y_n = nonlinear_impulse_response(plant, result.controller, result.bias[i], T, size=size,
-                                     x_eq=result.x_eq[i], blowup=1e6)[:, 0]
+                                     x_eq=result.x_eq[i], blowup=1e6).y[0]
     if np.any(np.isnan(y_n)):
         return math.inf
     return float(np.max(np.abs(y_n - y_l)) / np.max(np.abs(y_l)))
@@ -166,7 +166,7 @@ def _state_output(loop, n_p, T):
 
 
 def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1.1,
-                 excursion=0.01, digits=True) -> LinearRange:
+                 excursion=0.01, digits=True, sign=None) -> LinearRange:
     """The largest disturbance each nonlinear loop tolerates as its linearization.
 
     For task ``i`` the plant ``plants[i]`` runs with the *nonlinear* network of bias
@@ -196,6 +196,9 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
         Pre-activation excursion of the first impulse tried.
     digits : bool
         Also measure the digits the absolute state needs (:attr:`LinearRange.digits`).
+    sign : {1, -1}, optional
+        The loop convention (default: the one the fit recorded,
+        :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
@@ -211,6 +214,7 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
     ...                     restarts=2, maxiter=100)          # doctest: +SKIP
     >>> linear_range(r, [plants[n] for n in names]).output_peak  # doctest: +SKIP
     """
+    result = positive(result, sign)
     tol = check_positive_float("tol", tol)
     if not (isinstance(ratio, (int, float)) and 1 < ratio < math.inf):
         raise InvalidInputError(f"ratio must be a finite number > 1, got {ratio!r}")
@@ -242,7 +246,7 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
 
 
 def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAULT_MARGIN,
-            tol=0.01, T=None, input=0, ranges=None):
+            tol=0.01, T=None, input=0, ranges=None, sign=None):
     """The default realization: the smallest scalar rescaling that makes every task's
     linear range cover a disturbance of ``output`` in the desired loop.
 
@@ -271,6 +275,9 @@ def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAUL
         Plant input of the impulses.
     ranges : LinearRange, optional
         :func:`linear_range` of ``result`` when already measured.
+    sign : {1, -1}, optional
+        The loop convention of the network and of ``controllers`` (default: the one the
+        fit recorded, :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
@@ -283,7 +290,8 @@ def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAUL
     Raises
     ------
     InvalidInputError
-        If a loop is unstable (no rescaling gives it a linear range).
+        If a loop is unstable (no rescaling gives it a linear range), or a desired loop
+        is (:func:`mtcontrol.loops.check_desired_loops`).
 
     Examples
     --------
@@ -302,13 +310,17 @@ def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAUL
         raise InvalidInputError(f"need one controller per task: got {len(controllers)} for "
                                 f"{result.M} tasks")
     input = check_index("input", input, P[0].B.shape[1], "plant inputs")
+    sign = result_sign(result, sign)
+    check_desired_loops(P, controllers, sign)
     T = time_grid(np.linspace(0.0, 10.0, 1001) if T is None else check_times("T", T))
-    lr = ranges if ranges is not None else linear_range(result, P, tol=tol, T=T, input=input)
+    lr = ranges if ranges is not None else linear_range(result, P, tol=tol, T=T, input=input,
+                                                        sign=sign)
     bad = [i for i in range(result.M) if not lr.impulse[i] > 0]
     if bad:
         raise InvalidInputError(f"task {bad[0]}: its neural loop is unstable or never within "
                                 f"{tol:g} of its linearization; no rescaling helps")
-    peaks = np.array([np.max(np.abs(impulse_response(feedback_loop(Pi, K), T, input=input)))
+    peaks = np.array([np.max(np.abs(impulse_response(feedback_loop(Pi, K, sign=sign), T,
+                                                     input=input)))
                       for Pi, K in zip(P, controllers)])
     required = output / peaks
     s = 2.0 ** math.ceil(math.log2(margin * float(np.max(required / lr.impulse))))

@@ -30,10 +30,13 @@ from ._result_checks import (
     fit_fields,
 )
 from ._serialize import atomic_write_text, dumps, jsonable, read_json
+from ._validation import check_index
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .discrete import DiscreteController
 from .exceptions import InvalidInputError
+from .iosys import NeuralIOSystem
+from .loops import result_sign
 from .objective import evaluate_cost
 from .targets import Target, to_statespace
 
@@ -236,6 +239,75 @@ class FitResult(TaskViews, _Persistent):
         info["realization_scale"] = (np.asarray(info.get("realization_scale", 1.0)) * s).tolist()
         return replace(self, controller=controller, pre_activation=self.pre_activation.copy(),
                        history=list(self.history), info=info)
+
+    def to_nlsys(self, task=0, *, inputs=None, outputs=None, states=None, name=None,
+                 sign=None) -> NeuralIOSystem:
+        """The fitted network as a ``control.NonlinearIOSystem`` whose task is a parameter.
+
+        The state is the network's absolute state (start at ``x_eq[task]``), the input
+        the plant output ``y`` and the output the command ``u = sign (C x - C x_eq,j)``
+        of the active task ``j``: ``x' = -x + Phi(W x + d_j) + B y``.  The parameter
+        ``task`` selects ``j``, bias and command offset together, wherever
+        python-control passes parameters (``input_output_response``, ``linearize``, an
+        interconnection that contains the system); a change of ``task`` with the state
+        kept is the paper's bias-only switch (mechanism ``"bias"`` of
+        :func:`mtcontrol.simulate_switching`).  The exact Jacobian and linearization
+        are :class:`~mtcontrol.iosys.NeuralIOSystem`'s.
+
+        Parameters
+        ----------
+        task : int
+            The default task (``params={"task": task}``).
+        inputs, outputs, states : list of str, optional
+            Signal names (default ``y[i]``, ``u[i]``, ``x[i]``, so that a plant made by
+            ``control.ss`` -- inputs ``u[i]``, outputs ``y[i]`` -- connects by name).
+        name : str, optional
+            The system's name (default ``"neural"``).
+        sign : {1, -1}, optional
+            The loop convention (default: the one the fit recorded,
+            :func:`mtcontrol.loops.result_sign`); the output is the plant input in
+            either, so the loop is ``control.feedback(plant, nl, sign=+1)``.
+
+        Returns
+        -------
+        NeuralIOSystem
+
+        Examples
+        --------
+        A network for two plants, in closed loop with python-control; after 5 s the
+        plant and the task change (``params``), with the network's deviation from
+        its equilibrium carried over (mechanism ``"transfer"``):
+
+        >>> import control
+        >>> import numpy as np
+        >>> import mtcontrol
+        >>> plants = mtcontrol.benchmark_plants()
+        >>> K = mtcontrol.benchmark_controllers(plants)
+        >>> names = ["pendulum", "pendulum_friction"]
+        >>> r = mtcontrol.fit_closed_loop([K[n] for n in names],
+        ...                               [plants[n] for n in names], 2,
+        ...                               restarts=2, maxiter=40,
+        ...                               open_loop_maxiter=40)
+        >>> nl = r.to_nlsys()             # input y[0], output u[0], states x[i]
+        >>> loops = [control.interconnect([control.ss(plants[n], name="plant"), nl],
+        ...                               inplist=[], outlist=["y[0]"])
+        ...          for n in names]      # connected by signal name
+        >>> kick = 1e-3 * np.ravel(plants["pendulum"].B)
+        >>> x0 = np.concatenate([kick, r.x_eq[0]])
+        >>> T = np.linspace(0, 5, 501)
+        >>> first = control.input_output_response(
+        ...     loops[0], T, 0, x0, params={"task": 0}, solve_ivp_method="Radau")
+        >>> x1 = first.states[:, -1] + np.concatenate([kick, r.x_eq[1] - r.x_eq[0]])
+        >>> second = control.input_output_response(
+        ...     loops[1], T + 5, 0, x1, params={"task": 1}, solve_ivp_method="Radau")
+        >>> bool(np.max(np.abs(second.outputs)) < 2 * np.max(np.abs(first.outputs)))
+        True
+        """
+
+        task = check_index("task", task, self.M, "tasks")
+        return NeuralIOSystem(self.controller, self.bias, self.x_eq, params={"task": task},
+                              name=name, inputs=inputs, outputs=outputs, states=states,
+                              sign=result_sign(self, sign))
 
     def discretize(self, dt, *, dtype=np.float32):
         """The network as a sampled controller that holds its absolute state in ``dtype``

@@ -12,15 +12,22 @@ instants and the controller changes only its bias.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import warnings
 
+import control
 import numpy as np
 import scipy.integrate
 import scipy.linalg
 
 from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
 from ._deprecation import forward
-from ._validation import check_index, check_positive_float, check_positive_int, check_times
+from ._validation import (
+    check_index,
+    check_positive_float,
+    check_positive_int,
+    check_sign,
+    check_times,
+)
 from .activation import sigmoid, softplus, softplus_increment
 from .controller import NeuralController
 from .exceptions import InvalidInputError
@@ -28,8 +35,9 @@ from .loops import as_controller, as_plants, loop_matrices, neural_loop
 from .lti import time_grid
 from .targets import Plant, as_plant
 
-__all__ = ["nonlinear_impulse_response", "pre_activation_peak", "SwitchingRun",
-           "simulate_segments", "check_segments", "linear_switching"]
+__all__ = ["nonlinear_impulse_response", "ImpulseResponse", "pre_activation_peak",
+           "SwitchingRun", "desired_response", "simulate_segments", "check_segments",
+           "linear_switching"]
 
 
 def _blowup_event(n_p, limit):
@@ -42,7 +50,7 @@ def _blowup_event(n_p, limit):
 
 def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e-3,
                                input=0, x_eq=None, rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
-                               method=STIFF_METHOD) -> np.ndarray:
+                               method=STIFF_METHOD, sign=1):
     """Impulse response of the loop with the *nonlinear* neural controller, per unit size.
 
     The loop is ``x_p' = A_p x_p + B_p (C x - C x_eq + w)``,
@@ -78,11 +86,16 @@ def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e
     method : str
         A stiff method of :func:`scipy.integrate.solve_ivp` (the aircraft loop has a
         pole near -526); the analytic Jacobian is supplied.
+    sign : {1, -1}
+        The loop convention: the command is ``sign (C x - C x_eq) + w``
+        (:mod:`mtcontrol.loops`).
 
     Returns
     -------
-    (len(T), p) ndarray
-        ``y(t) / size``, ``nan`` after a divergence.
+    ImpulseResponse
+        A ``control.TimeResponseData``: ``y`` (p, len(T)) is ``y(t) / size``, ``nan``
+        after a divergence (``diverged_at``), ``x`` the plant state and the network's
+        deviation from ``x_eq``, per unit size.
 
     Raises
     ------
@@ -90,6 +103,7 @@ def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e
         If the integrator fails for another reason.
     """
     P = as_plant(plant)
+    neural = _signed_network(neural, sign)
     T = time_grid(check_times("T", T))
     if not (size > 0 and np.isfinite(size)):
         raise InvalidInputError(f"size must be a positive finite number, got {size!r}")
@@ -104,9 +118,12 @@ def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e
     scale = max(np.max(np.abs(s0[:n_p])), size)
     sol = _integrate(P, neural, z, s0, (T[0], T[-1]), T, rtol=rtol, atol=atol,
                      blowup=blowup * scale, method=method)
-    out = np.full((T.size, P.C.shape[0]), np.nan)
-    out[:sol.t.size] = (P.C @ sol.y[:n_p]).T / size
-    return out
+    out = np.full((P.C.shape[0], T.size), np.nan)
+    out[:, :sol.t.size] = (P.C @ sol.y[:n_p]) / size
+    states = np.full((s0.size, T.size), np.nan)
+    states[:, :sol.t.size] = sol.y / size
+    return ImpulseResponse(T, out, states, nplant=n_p, size=size,
+                           diverged_at=float(sol.t_events[0][0]) if sol.status == 1 else None)
 
 
 def _integrate(P: Plant, neural: NeuralController, z, s0, t_span, t_eval, *, rtol, atol,
@@ -158,15 +175,40 @@ def _state_peaks(A, x0, t_span):
     return np.where(peak > 0, peak, np.max(peak) * 1e-12 + 1e-300)
 
 
-def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0) -> float:
+def _signed_network(neural: NeuralController, sign) -> NeuralController:
+    """The network whose output is the plant input for the convention ``sign``."""
+    return neural if check_sign(sign) == 1 else NeuralController(neural.W, neural.B,
+                                                                  -neural.C)
+
+
+def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0, sign=1) -> float:
     """Peak of ``max_h |(W dx(t))_h|`` in the linearized neural loop per unit impulse.
 
     It says how far a unit impulse in ``w`` pushes the controller's pre-activations
     from their equilibrium values; the softplus bends over a unit of pre-activation, so
     an impulse of size ``delta / pre_activation_peak(...)`` keeps the nonlinear loop
     within ``delta`` of its linearization's operating point (to first order).
+
+    Parameters
+    ----------
+    plant : control.StateSpace or (A, B, C)
+        The plant.
+    neural : NeuralController
+        The network.
+    D : (N,) array_like
+        The task's gains.
+    T : 1-D array
+        Time grid.
+    input : int
+        Plant input of the impulse.
+    sign : {1, -1}
+        The loop convention (:func:`mtcontrol.loops.feedback_loop`).
+
+    Returns
+    -------
+    float
     """
-    loop = neural_loop(plant, neural, D=D)
+    loop = neural_loop(plant, neural, D=D, sign=sign)
     T = time_grid(check_times("T", T))
     n_p = as_plant(plant).A.shape[0]
     input = check_index("input", input, np.asarray(loop.B).shape[1], "plant inputs")
@@ -199,64 +241,202 @@ def check_segments(tasks, switch_times, t_end, M: int):
     return tasks, switch_times, t_end
 
 
-@dataclass
-class SwitchingRun:
-    """The result of :func:`simulate_segments`.
+def _labels(prefix, n):
+    return [f"{prefix}[{i}]" for i in range(n)]
+
+
+class ImpulseResponse(control.TimeResponseData):
+    """The response of one loop with the nonlinear network
+    (:func:`nonlinear_impulse_response`), a ``control.TimeResponseData``.
+
+    Its outputs are the plant outputs ``y[i]`` per unit impulse (``nan`` after a
+    divergence), its states those of the plant (``plant_x[i]``) and the deviation of
+    the network from its equilibrium (``neural_dx[i]``), per unit impulse too; it has no
+    input signal (the impulse is the initial plant state, as in
+    ``control.impulse_response``).  ``t, y = response``, ``response.outputs``,
+    ``response.plot()`` and ``response.to_pandas()`` work as for python-control's
+    responses.
+
+    mtcontrol 0.2 returned the ``(len(T), p)`` array of the outputs; indexing with a
+    pair (``response[:, 0]``) and ``numpy.asarray(response)`` still give it, with a
+    ``DeprecationWarning`` (use ``response.y[0]`` or ``response.outputs``).
+
+    Parameters
+    ----------
+    time : (K,) ndarray
+        Times.
+    outputs : (p, K) ndarray
+        Plant outputs per unit impulse.
+    states : (n_p + N, K) ndarray
+        Plant states and network deviations per unit impulse.
+    nplant : int
+        The plant's state size ``n_p``.
+    size : float
+        The impulse's size.
+    diverged_at : float, optional
+        Time at which the run stopped because the loop diverged.
+    """
+
+    def __init__(self, time, outputs, states, *, nplant, size, diverged_at=None):
+        N = states.shape[0] - nplant
+        super().__init__(time, outputs, states, issiso=outputs.shape[0] == 1,
+                         output_labels=_labels("y", outputs.shape[0]),
+                         state_labels=_labels("plant_x", nplant) + _labels("neural_dx", N),
+                         title="Impulse response of the loop with the nonlinear network",
+                         sysname="nonlinear_loop", plot_inputs=False)
+        self.nplant = int(nplant)
+        self.size = float(size)
+        self.diverged_at = diverged_at
+
+    def __array__(self, dtype=None, copy=None):
+        warnings.warn("nonlinear_impulse_response returns a control.TimeResponseData since "
+                      "mtcontrol 0.3; its array form is deprecated: use .y (outputs by "
+                      "time) or .outputs", DeprecationWarning, stacklevel=2)
+        return np.asarray(self.y.T, dtype=dtype)
+
+    def __getitem__(self, index):
+        if isinstance(index, tuple):
+            return self.__array__()[index]
+        return super().__getitem__(index)
+
+
+class SwitchingRun(control.TimeResponseData):
+    """The result of :func:`simulate_segments` and
+    :func:`mtcontrol.simulate_switching`, a ``control.TimeResponseData``.
+
+    Signals (indexed signal first, then time, as in python-control): outputs ``y[i]``,
+    the plant outputs; inputs ``u[i]``, the command ``sign (C x - C x_eq,i)`` that the
+    network sends to the plant (the impulses, state jumps of the plant, not included);
+    states ``plant_x[i]`` and ``neural_x[i]`` (the network's absolute state).  So
+    ``run.outputs``, ``run.plot()``, ``run.to_pandas()`` and ``t, y = run`` work as for
+    ``control.input_output_response``.
 
     Attributes
     ----------
     t : (K,) ndarray
         Times (segment ends appear twice: once as the end of a segment, once as the
         start of the next).
-    y : (K, p) ndarray
-        Plant output of the loop with the nonlinear neural controller.
-    x : (K, N) ndarray
-        Its controller state.
-    u : (K, m_p) ndarray
-        Its command ``C x - C x_eq,i`` (without the impulses).
+    y : (p, K) ndarray
+        Plant outputs of the loop with the nonlinear neural controller.
+    u : (m_p, K) ndarray
+        Its command.
+    x : (n_p + N, K) ndarray
+        The plant's state, then the network's (:attr:`network_states`).
     segment : (K,) ndarray of int
-        Index of the active task at each sample.
+        Index of the active task's segment at each sample.
     switch_times : (S,) ndarray
         Instants at which plant and bias change.
     tasks : list of int
         Active task per segment.
-    y_desired : (K_d, p) ndarray or None
-        Plant output of the same experiment with the desired linear controllers (their
-        state, too, is carried over at the switches), at the times ``t_desired``.
-    t_desired : (K_d,) ndarray or None
+    desired : control.TimeResponseData or None
+        The same experiment with the desired linear controllers (their state, too,
+        carried over at the switches): outputs ``y[i]`` on its own times.
     diverged_at : float or None
         Time at which the neural loop's plant state left ``|x_p| <= blowup`` (the run
         stops there), or None.
     mechanism : str
         How the controller switched (``"bias"``: bias alone, state kept; ``"transfer"``:
         bias and bumpless state transfer; ``"matched"``: bias and the state mapped to the
-        new task).
+        new task; ``"ramp"``: the bias ramped).
     risks : list of dict
         What was known about each transition before the run
         (:func:`mtcontrol.switching.transition_risks`).
-    bias : (K, N) ndarray
+    bias : (N, K) ndarray
         The bias the network ran with at each sample (enough, with the plants and the
         resets, to simulate the run again).
     resets : list of dict
         The state resets of the mechanism, ``{"time", "from_task", "to_task", "jump"}``
         (``jump`` the change of the network state); empty for a bias-only mechanism
         (:data:`mtcontrol.switching.BIAS_ONLY`).
+    nplant : int
+        The plant's state size.
+
+    Parameters
+    ----------
+    t : (K,) ndarray
+        Times.
+    y : (p, K) ndarray
+        Plant outputs.
+    x : (n_p + N, K) ndarray
+        Plant and network states.
+    u : (m_p, K) ndarray
+        Commands.
+    nplant : int
+        The plant's state size.
+    segment : (K,) ndarray of int
+        Segment index per sample.
+    switch_times : (S,) ndarray
+        Switch instants.
+    tasks : list of int
+        Task per segment.
+    diverged_at : float, optional
+        Time of the divergence.
+    mechanism : str
+        The switching mechanism.
+    bias : (N, K) ndarray, optional
+        The bias per sample.
+    resets : list of dict, optional
+        The state resets.
     """
 
-    t: np.ndarray
-    y: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    segment: np.ndarray
-    switch_times: np.ndarray
-    tasks: list
-    y_desired: np.ndarray | None = None
-    t_desired: np.ndarray | None = None
-    diverged_at: float | None = None
-    mechanism: str = "bias"
-    risks: list = field(default_factory=list)
-    bias: np.ndarray | None = None
-    resets: list = field(default_factory=list)
+    def __init__(self, t, y, x, u, *, nplant, segment, switch_times, tasks, diverged_at=None,
+                 mechanism="bias", bias=None, resets=None):
+        N = x.shape[0] - nplant
+        super().__init__(t, y, x, u, output_labels=_labels("y", y.shape[0]),
+                         input_labels=_labels("u", u.shape[0]),
+                         state_labels=_labels("plant_x", nplant) + _labels("neural_x", N),
+                         title=f"Task switching, mechanism {mechanism!r}",
+                         sysname="switching_run")
+        self.nplant = int(nplant)
+        self.segment = np.asarray(segment)
+        self.switch_times = np.asarray(switch_times, dtype=float)
+        self.tasks = list(tasks)
+        self.diverged_at = diverged_at
+        self.mechanism = mechanism
+        self.bias = bias
+        self.resets = [] if resets is None else list(resets)
+        self.risks = []
+        self.desired = None
+
+    @property
+    def network_states(self) -> np.ndarray:
+        """The network's absolute state, ``(N, K)``."""
+        return self.x[self.nplant:]
+
+    @property
+    def y_desired(self):
+        """Deprecated: ``desired.y.T``, the desired run's outputs as ``(K_d, p)``."""
+        warnings.warn("SwitchingRun.y_desired is deprecated: use run.desired.y (outputs by "
+                      "time) or run.desired.outputs", DeprecationWarning, stacklevel=2)
+        return None if self.desired is None else self.desired.y.T
+
+    @property
+    def t_desired(self):
+        """Deprecated: ``desired.t``, the desired run's times."""
+        warnings.warn("SwitchingRun.t_desired is deprecated: use run.desired.t",
+                      DeprecationWarning, stacklevel=2)
+        return None if self.desired is None else self.desired.t
+
+
+def desired_response(t, y) -> control.TimeResponseData:
+    """The switching run with the desired controllers as a ``control.TimeResponseData``
+    (outputs ``y[i]``; ``y`` is ``(p, K)``).
+
+    Parameters
+    ----------
+    t : (K,) ndarray
+        Times.
+    y : (p, K) ndarray
+        Plant outputs.
+
+    Returns
+    -------
+    control.TimeResponseData
+    """
+    return control.TimeResponseData(t, y, issiso=y.shape[0] == 1,
+                                    output_labels=_labels("y", y.shape[0]),
+                                    title="Task switching, desired controllers",
+                                    sysname="desired_run", plot_inputs=False)
 
 
 def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
@@ -323,6 +503,7 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
     Returns
     -------
     SwitchingRun
+        Its ``desired`` is the run with ``controllers``, if given.
     """
     biases = np.atleast_2d(np.asarray(biases, dtype=float))
     M = biases.shape[0]
@@ -369,9 +550,9 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
             y_k = np.hstack([y_k, sol.y_events[0][0][:, None]])
         dx = y_k[n_p:]
         ts.append(t_k)
-        ys.append((P.C @ y_k[:n_p]).T)
-        xs.append((dx + x_eq[task][:, None]).T)
-        us.append((neural.C @ dx).T)
+        ys.append(P.C @ y_k[:n_p])
+        xs.append(np.vstack([y_k[:n_p], dx + x_eq[task][:, None]]))
+        us.append(neural.C @ dx)
         seg.append(np.full(t_k.size, k))
         if sol.status == 1:
             diverged = float(sol.t_events[0][0])
@@ -379,19 +560,21 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
         x_p, dx = sol.y[:n_p, -1], sol.y[n_p:, -1]
         x = dx + x_eq[task]
     segment = np.concatenate(seg)
-    run = SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
-                       segment, switch_times, tasks, diverged_at=diverged,
+    run = SwitchingRun(np.concatenate(ts), np.hstack(ys), np.hstack(xs), np.hstack(us),
+                       nplant=n_p, segment=segment, switch_times=switch_times, tasks=tasks,
+                       diverged_at=diverged,
                        mechanism=("bias" if not transfer else "transfer" if state_map is None
                                   else "matched"),
-                       bias=biases[np.asarray(tasks)[segment]], resets=resets)
+                       bias=biases[np.asarray(tasks)[segment]].T, resets=resets)
     if controllers is not None:
-        run.t_desired, run.y_desired = linear_switching(plants, controllers, tasks, edges,
-                                                         impulse, input, points)
+        run.desired = desired_response(*linear_switching(plants, controllers, tasks, edges,
+                                                         impulse, input, points))
     return run
 
 
 def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
-    """The switching run with linear controllers, their state carried over: ``(t, y)``."""
+    """The switching run with linear controllers, their state carried over: ``(t, y)``
+    with ``y`` of shape ``(p, K)``."""
     ctrl = [as_controller(c) for c in controllers]
     if len(ctrl) != len(plants):
         raise InvalidInputError(f"need one controller per plant: got {len(ctrl)} for {len(plants)}")
@@ -415,7 +598,7 @@ def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
             out[j] = C @ state
         ts.append(t)
         ys.append(out)
-    return np.concatenate(ts), np.vstack(ys)
+    return np.concatenate(ts), np.vstack(ys).T
 
 
 def __getattr__(name):

@@ -60,11 +60,20 @@ from .activation import sigmoid, softplus, softplus_increment
 from .controller import NeuralController
 from .exceptions import InvalidInputError, UnsafeSwitchWarning
 from .h2 import balancing_exponents, scale_realization
-from .loops import as_plants, loop_matrices, neural_loop
+from .loops import (
+    as_plants,
+    check_desired_loops,
+    loop_matrices,
+    neural_loop,
+    positive,
+    result_sign,
+    signed,
+)
 from .lti import spectral_abscissa
 from .simulation import (
     SwitchingRun,
     check_segments,
+    desired_response,
     linear_switching,
     pre_activation_peak,
     simulate_segments,
@@ -115,7 +124,7 @@ def _ramp(t, t0, length):
     return 0.5 - 0.5 * np.cos(phase), 0.5 * np.pi / length * np.sin(phase)
 
 
-def slow_ramp_time(result, plant, i, j, *, points=PATH_POINTS) -> float:
+def slow_ramp_time(result, plant, i, j, *, points=PATH_POINTS, sign=None) -> float:
     """The ramp time from task ``i`` to task ``j`` above which the ``"ramp"`` mechanism
     is stable by a frozen-time Lyapunov argument, ``inf`` if some frozen loop is not.
 
@@ -135,11 +144,15 @@ def slow_ramp_time(result, plant, i, j, *, points=PATH_POINTS) -> float:
         The tasks.
     points : int
         Points of the path.
+    sign : {1, -1}, optional
+        The loop convention (default: the one the fit recorded,
+        :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
     float
     """
+    result = positive(result, sign)
     c, z = result.controller, result.pre_activation
     lams = np.linspace(0.0, 1.0, points)
     Ps = []
@@ -227,20 +240,21 @@ def _simulate_ramp(result, plants, tasks, edges, impulse, input, points, blowup,
             diverged = float(edges[k])
             break
         ts.append(sol.t)
-        ys.append((C_p @ sol.y[:n_p]).T)
-        xs.append((sol.y[n_p:n_p + N] + sol.y[n_p + N:]).T)
-        us.append((Cn @ sol.y[n_p + N:]).T)
+        ys.append(C_p @ sol.y[:n_p])
+        xs.append(np.vstack([sol.y[:n_p], sol.y[n_p:n_p + N] + sol.y[n_p + N:]]))
+        us.append(Cn @ sol.y[n_p + N:])
         seg.append(np.full(sol.t.size, k))
-        bs.append(np.array([bias(t, k) for t in sol.t]))
+        bs.append(np.array([bias(t, k) for t in sol.t]).reshape(-1, N).T)
         if sol.status == 1:
             diverged = float(sol.t_events[0][0])
             break
         if sol.status == -1:
             raise RuntimeError(f"ramp integration failed: {sol.message}")
         x_p, xbar, e = sol.y[:n_p, -1], sol.y[n_p:n_p + N, -1], sol.y[n_p + N:, -1]
-    return SwitchingRun(np.concatenate(ts), np.vstack(ys), np.vstack(xs), np.vstack(us),
-                        np.concatenate(seg), np.asarray(edges[1:-1]), list(tasks),
-                        diverged_at=diverged, mechanism="ramp", bias=np.vstack(bs),
+    return SwitchingRun(np.concatenate(ts), np.hstack(ys), np.hstack(xs), np.hstack(us),
+                        nplant=n_p, segment=np.concatenate(seg),
+                        switch_times=np.asarray(edges[1:-1]), tasks=list(tasks),
+                        diverged_at=diverged, mechanism="ramp", bias=np.hstack(bs),
                         resets=[])
 
 
@@ -261,7 +275,7 @@ def _joint_covariance(result, plant, i):
     return P, np.arange(n_p, n_d), n_d + n_p + np.arange(c.N)
 
 
-def matched_state_maps(result, plants, transitions) -> dict:
+def matched_state_maps(result, plants, transitions, *, sign=None) -> dict:
     """The state maps of the ``"matched"`` mechanism, ``{(i, j): M_ij}`` (N x N).
 
     With ``Sigma_i`` the stationary covariance of the desired and the neural loop of
@@ -280,11 +294,15 @@ def matched_state_maps(result, plants, transitions) -> dict:
         One plant per task.
     transitions : iterable of (int, int)
         The switches ``(i, j)`` the maps are wanted for.
+    sign : {1, -1}, optional
+        The loop convention (default: the one the fit recorded,
+        :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
     dict
     """
+    result = positive(result, sign)
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
     cov = {}
     maps = {}
@@ -300,7 +318,8 @@ def matched_state_maps(result, plants, transitions) -> dict:
     return maps
 
 
-def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None) -> list:
+def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None,
+                     sign=None) -> list:
     """What is known, before simulating, about each segment of a switching run.
 
     For segment ``k`` (task ``j = tasks[k]``, entered from ``i = tasks[k-1]``):
@@ -332,6 +351,9 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
     ranges : LinearRange, optional
         :func:`mtcontrol.linear_range` of ``result``: the impulse is then judged
         against each task's measured range.
+    sign : {1, -1}, optional
+        The loop convention (default: the one the fit recorded,
+        :func:`mtcontrol.loops.result_sign`).
 
     Returns
     -------
@@ -345,6 +367,7 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
     >>> risks = transition_risks(result, plants, [1, 3, 2], impulse=4e-3)  # doctest: +SKIP
     >>> risks[1]["unsafe"]["bias"]                                        # doctest: +SKIP
     """
+    result = positive(result, sign)
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
     tasks = [check_index(f"tasks[{i}]", k, result.M, "tasks") for i, k in enumerate(tasks)]
     input = check_index("input", input, P[0].B.shape[1], "plant inputs")
@@ -390,7 +413,7 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
 
 def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impulse=None,
                        controllers=None, mechanism=DEFAULT_MECHANISM, input=0, points=400,
-                       blowup=None, warn=True, ranges=None, ramp=None,
+                       blowup=None, warn=True, ranges=None, ramp=None, sign=None,
                        **legacy_options) -> SwitchingRun:
     """A run in which the plant and the task change at given instants.
 
@@ -419,7 +442,7 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
         Size of the impulse at the start of each segment.
     controllers : sequence of control.StateSpace, optional
         The desired linear controllers, one per task: the same run with them (their
-        state carried over) gives ``y_desired`` on the same times.
+        state carried over) gives ``desired`` on the same grid.
     mechanism : {"matched", "transfer", "ramp", "bias"}
         Switching mechanism (module docstring).
     input : int
@@ -436,12 +459,18 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     ramp : float, optional
         Ramp time of the ``"ramp"`` mechanism (s); default per switch the
         :func:`slow_ramp_time`, or :data:`DEFAULT_RAMP` where that is infinite.
+    sign : {1, -1}, optional
+        The loop convention of the network and of ``controllers`` (default: the one the
+        fit recorded, :func:`mtcontrol.loops.result_sign`); the run's command ``u`` is
+        the plant input either way.
 
     Returns
     -------
     SwitchingRun
-        ``t``, ``y``, ``y_desired`` (None without ``controllers``), ``diverged_at`` (None
-        if the run did not diverge), ``mechanism`` and ``risks``.
+        A ``control.TimeResponseData`` (plant outputs ``y``, commands ``u``, plant and
+        network states ``x``, signal by time) with ``desired`` (the run with
+        ``controllers``, None without them), ``diverged_at`` (None if the run did not
+        diverge), ``mechanism`` and ``risks``.
 
     Notes
     -----
@@ -456,6 +485,7 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     ...                          impulse=4e-3, controllers=targets)  # doctest: +SKIP
     >>> run.diverged_at is None                                     # doctest: +SKIP
     True
+    >>> run.plot()                                                  # doctest: +SKIP
     """
     if isinstance(result, NeuralController):
         warnings.warn("simulate_switching(neural, biases, ...) is deprecated and will be "
@@ -476,7 +506,16 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     mechanism = check_choice("mechanism", mechanism, MECHANISMS)
     if not (np.isfinite(impulse) and impulse >= 0):
         raise InvalidInputError(f"impulse must be a finite number >= 0, got {impulse!r}")
+    sign = result_sign(result, sign)
+    result = positive(result, sign)
     P = as_plants(plants, result.M, m=result.controller.m, p=result.controller.p)
+    if controllers is not None:
+        controllers = list(controllers)
+        if len(controllers) != len(P):
+            raise InvalidInputError(f"need one controller per plant: got {len(controllers)} "
+                                    f"for {len(P)}")
+        check_desired_loops(P, controllers, sign)
+        controllers = [signed(K, sign) for K in controllers]
     tasks, switch_times, t_end = check_segments(tasks, switch_times, t_end, result.M)
     input = check_index("input", input, P[0].B.shape[1], "plant inputs")
     points = check_positive_int("points", points, minimum=2)
@@ -502,8 +541,8 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
         run = _simulate_ramp(result, P, tasks, edges, impulse, input, points, blowup,
                              lengths, SIM_RTOL, SIM_ATOL)
         if controllers is not None:
-            run.t_desired, run.y_desired = linear_switching(P, controllers, tasks, edges,
-                                                            impulse, input, points)
+            run.desired = desired_response(*linear_switching(P, controllers, tasks, edges,
+                                                             impulse, input, points))
         run.risks = risks
         return run
     state_map = None
@@ -521,16 +560,16 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
 def tracking(run: SwitchingRun, *, settle=1.0) -> dict:
     """How closely a switching run follows the desired switched loop.
 
-    Per segment: ``desired_peak`` (``max |y_desired|`` over the segment) and
-    ``error`` (``max |y - y_desired|`` from ``settle`` seconds after the segment's
-    start -- from its start for the first segment -- to its end, over
-    ``desired_peak``); over the run: ``peak_ratio`` (``max |y|`` over
-    ``max |y_desired|``).
+    Per segment: ``desired_peak`` (``max |y_desired|`` over the segment, ``y_desired``
+    the first output of ``run.desired``) and ``error`` (``max |y - y_desired|`` from
+    ``settle`` seconds after the segment's start -- from its start for the first
+    segment -- to its end, over ``desired_peak``); over the run: ``peak_ratio``
+    (``max |y|`` over ``max |y_desired|``).
 
     Parameters
     ----------
     run : SwitchingRun
-        With ``y_desired`` (simulated with ``controllers``).
+        With ``desired`` (simulated with ``controllers``).
     settle : float
         Seconds after each switch that are not judged.
 
@@ -545,9 +584,9 @@ def tracking(run: SwitchingRun, *, settle=1.0) -> dict:
     --------
     >>> tracking(run)["error"]  # doctest: +SKIP
     """
-    if run.y_desired is None:
-        raise InvalidInputError("the run has no y_desired: simulate it with controllers=")
-    y, y_d, t_d = run.y[:, 0], run.y_desired[:, 0], run.t_desired
+    if run.desired is None:
+        raise InvalidInputError("the run has no desired run: simulate it with controllers=")
+    y, y_d, t_d = run.y[0], run.desired.y[0], run.desired.t
     n = t_d.size // len(run.tasks)      # both runs sample each segment on the same grid
     peaks, errors = [], []
     for k in range(len(run.tasks)):
