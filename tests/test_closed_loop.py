@@ -259,15 +259,18 @@ def test_objective_bad_input():
 # -- the closed-loop fit ---------------------------------------------------------------
 
 def assert_status_contract(result):
-    """The scipy-like contract of a result: status 0 iff success, and the message is
-    the status's sentence (status 1 prefixed with the iteration count)."""
+    """The scipy-like contract of a result: status 0 iff success, and the message names
+    the cause (the iteration count when converged, the budget when maxiter was reached,
+    the status's sentence otherwise)."""
     assert result.success == (result.status == 0)
     if result.status == 0:
-        assert result.message == STATUS_MESSAGES[0]
+        assert result.message.startswith(f"converged after {result.nit} iterations: ")
     elif result.status == 1:
-        assert result.message.startswith(f"not converged after {result.nit} iterations")
+        assert result.message.startswith(f"not converged: maxiter = {result.info['maxiter']} "
+                                         f"reached ({result.nit} steps accepted)")
     else:
-        assert result.status == 2 and result.message.startswith(STATUS_MESSAGES[2])
+        assert result.status in (2, 5, 6)
+        assert result.message.startswith(STATUS_MESSAGES[result.status])
 
 
 def assert_closed_loop_info_is_the_loops(result, plants):

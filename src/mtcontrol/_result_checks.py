@@ -24,13 +24,18 @@ from .targets import as_target, as_targets, h2_norm_squared
 __all__ = ["fit_fields", "check_fit_result", "adapt_fields", "check_adapt_result",
            "COST_RTOL", "COST_ERROR_FACTOR", "STATUS_MESSAGES"]
 
-#: ``status`` codes of the results (:mod:`mtcontrol.results`).
+#: ``status`` codes of the results (:mod:`mtcontrol.results`).  Files of mtcontrol 0.2
+#: wrote 1 for "maxiter reached or the line search could not decrease the cost"; those
+#: two are 1 and 5 now.
 STATUS_MESSAGES = {
     0: "converged: gradient or relative cost decrease below tolerance",
-    1: "not converged: maxiter reached or the line search could not decrease the cost",
+    1: "not converged: maxiter reached before the convergence test was met",
     2: "no start could be brought to a controller that stabilizes every loop",
     3: "no start is feasible (no pre-activation tried makes -I + D W Hurwitz)",
     4: "no improvement over the trivial controller C = 0: the fit stopped at its cost",
+    5: "not converged: no step decreased the cost (the search stalled before its "
+       "convergence test)",
+    6: "not converged: the run was stopped by successive halving",
 }
 
 #: Relative tolerance of the recomputed costs.  Files are written from the accurate path

@@ -24,7 +24,7 @@ from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
 from .objective import evaluate_cost
 from .optimize import batch_trust_region, halving_schedule
-from .results import STATUS_MESSAGES, AdaptResult, FitResult
+from .results import STATUS_MESSAGES, AdaptResult, FitResult, stop_status, warn_unconverged
 from .targets import as_target, h2_norm_squared
 
 __all__ = ["adapt", "BiasObjective"]
@@ -155,9 +155,11 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
     trivial = h2_norm_squared(target)
     info = {"pool": pooled, "feasible_pool": feasible}
     if x0.shape[0] == 0:
-        return AdaptResult(controller, target, np.full(controller.N, np.nan), math.inf,
-                           trivial, z_max, False, STATUS_MESSAGES[3], 0,
-                           time.perf_counter() - start, info, status=3)
+        adapted = AdaptResult(controller, target, np.full(controller.N, np.nan), math.inf,
+                              trivial, z_max, False, STATUS_MESSAGES[3], 0,
+                              time.perf_counter() - start, info, status=3)
+        warn_unconverged(adapted)
+        return adapted
     with progress_callback(progress, "adapt", maxiter) as callback:
         # Plain (unscaled) regions: z is a bounded coordinate, and good biases can sit in
         # narrow slivers of the Hurwitz set where relative steps keep failing.
@@ -172,11 +174,14 @@ def adapt(result, new_target, *, restarts=64, seed=0, maxiter=500, z_max=None,
                                     sigmoid(z)[None], [target]).cost), 0.0)
     info["run_errors"] = run.cost.tolist()
     converged = bool(run.converged[best])
-    status = 0 if converged else 1
+    status, stopped = stop_status(converged, run.reason[best], int(run.nit[best]), maxiter)
     message = (f"H2 error {error:.6g} is {error / trivial:.3g} of the trivial value "
                f"{trivial:.6g}" if trivial > 0 else f"H2 error {error:.6g}")
     if not error < trivial:
         message += ": no bias found that beats a zero controller with this W, B, C"
-    message += f"; {STATUS_MESSAGES[status]}"
-    return AdaptResult(controller, target, z, error, trivial, z_max, converged, message,
-                       int(run.nit[best]), time.perf_counter() - start, info, status=status)
+    message += f"; {stopped}"
+    adapted = AdaptResult(controller, target, z, error, trivial, z_max, converged, message,
+                          int(run.nit[best]), time.perf_counter() - start, info,
+                          status=status)
+    warn_unconverged(adapted)
+    return adapted

@@ -56,7 +56,7 @@ from .loops import (
 )
 from .multitask_objective import MultiTaskObjective
 from .optimize import batch_bfgs, batch_trust_region, halving_schedule
-from .results import STATUS_MESSAGES, FitResult
+from .results import STATUS_MESSAGES, FitResult, warn_unconverged
 from .starts import closed_loop_budget, initial_point, multistart_starts, run_multistart
 from .targets import as_targets
 
@@ -320,30 +320,33 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
                 run = _polish(objective, run.x[candidates], schedule, maxiter, callback)
             elif candidates.size:
                 run = replace(run, x=run.x[candidates], cost=run.cost[candidates],
-                              nit=run.nit[candidates], converged=run.converged[candidates])
+                              nit=run.nit[candidates], converged=run.converged[candidates],
+                              reason=run.reason[candidates])
             best, verified, selection = _verified_choice(final, run.x, dynamic_range_slack)
             info["verified_costs"] = list(verified.values())
             if selection is not None:
                 info["selection"] = selection
 
     if best is not None:
-        theta, converged, nit, history = (final.normalize(run.x[best]),
-                                          bool(run.converged[best]), int(run.nit[best]),
-                                          run.history)
+        theta, converged, nit, history, reason = (
+            final.normalize(run.x[best]), bool(run.converged[best]), int(run.nit[best]),
+            run.history, run.reason[best])
     else:
         costs = warm.evaluate(starts)[0]
         k = int(np.argmin(costs))
-        theta, converged, nit, history = starts[k], False, 0, []
+        theta, converged, nit, history, reason = starts[k], False, 0, [], None
     result = FitResult.from_objective(record, theta, method="closed-loop", seed=seed,
                                       converged=converged, nit=nit, history=history,
-                                      start_time=start_time, info=info)
+                                      start_time=start_time, info=info, reason=reason)
     result.info.update(closed_loop_info(result, final))
     if best is None:
         abscissa = np.round(result.info["closed_loop_abscissa"], 4).tolist()
         result.success, result.status = False, 2
         result.message = (f"{STATUS_MESSAGES[2]}; returned the best open-loop start, whose "
                           f"loops are NOT all stable (largest pole real parts {abscissa})")
-    return with_sign(result, sign)
+    result = with_sign(result, sign)
+    warn_unconverged(result)
+    return result
 
 
 def _signed_init(init, sign):

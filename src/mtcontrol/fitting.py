@@ -49,7 +49,7 @@ from .closed_loop_fit import fit_closed_loop
 from .exceptions import InvalidInputError
 from .multitask_objective import MultiTaskObjective
 from .optimize import batch_bfgs, batch_gradient_descent
-from .results import FitResult
+from .results import FitResult, warn_unconverged
 from .starts import (
     closed_loop_budget,
     default_budget,
@@ -261,7 +261,10 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     # Its size; the per-loop figures need plants (mtcontrol.loops.conditioning).
     info["conditioning"] = {"W_norm": float(np.linalg.norm(W)),
                             "gain": float(objective.coordinates.gain(W, B, C)[0])}
-    return FitResult.from_objective(objective, theta, method=method, seed=seed,
-                                    converged=bool(run.converged[best]),
-                                    nit=int(run.nit[best]), history=run.history,
-                                    start_time=start_time, info=info)
+    result = FitResult.from_objective(objective, theta, method=method, seed=seed,
+                                      converged=bool(run.converged[best]),
+                                      nit=int(run.nit[best]), history=run.history,
+                                      start_time=start_time, info=info,
+                                      reason=run.reason[best])
+    warn_unconverged(result)
+    return result

@@ -38,21 +38,60 @@ from mtcontrol._trust_region import (
     solver_work,
 )
 
-__all__ = ["BatchResult", "batch_bfgs", "batch_trust_region", "batch_gradient_descent",
-           "fd_hessian", "halving_schedule", "HALVING_CUTS", "EARLY_HALVING_CUTS",
-           "CHOLESKY_MIN_PARAMS", "SinhCoordinates", "Arrow", "SOLVERS",
+__all__ = ["BatchResult", "STOP_REASONS", "batch_bfgs", "batch_trust_region",
+           "batch_gradient_descent", "fd_hessian", "halving_schedule", "HALVING_CUTS",
+           "EARLY_HALVING_CUTS", "CHOLESKY_MIN_PARAMS", "SinhCoordinates", "Arrow", "SOLVERS",
            "choose_solver", "solver_work", "ARROW_MIN_PARAMS"]
+
+
+#: Why a run stopped (:attr:`BatchResult.reason`).  ``converged`` is true for ``"gtol"``
+#: and ``"ftol"``, and for ``"stalled"`` and ``"radius"`` at a small gradient.
+STOP_REASONS = {
+    "gtol": "gradient norm below gtol (1 + |f|)",
+    "ftol": "relative cost decrease below ftol per iteration over patience iterations",
+    "radius": "trust region below 1e-12",
+    "stalled": "no step along the search direction decreased the cost",
+    "maxiter": "maxiter reached",
+    "pruned": "stopped by successive halving",
+}
 
 
 @dataclass
 class BatchResult:
-    """Final state of :func:`batch_bfgs` or :func:`batch_gradient_descent` per run."""
+    """Final state of a batched optimizer, per run.
+
+    Attributes
+    ----------
+    x : (K, P) ndarray
+        The final points.
+    cost : (K,) ndarray
+        Their costs.
+    nit : (K,) ndarray of int
+        Accepted iterations.
+    converged : (K,) ndarray of bool
+        Whether the run met a convergence test.
+    history : list of float
+        The best cost after each iteration.
+    reason : (K,) ndarray of str
+        Why each run stopped (a key of :data:`STOP_REASONS`).
+    """
 
     x: np.ndarray
     cost: np.ndarray
     nit: np.ndarray
     converged: np.ndarray
     history: list
+    reason: np.ndarray | None = None
+
+
+def _reasons(K):
+    """Stop reasons of ``K`` runs, all ``"maxiter"`` until something else stops them."""
+    return np.full(K, "maxiter", dtype="<U8")
+
+
+def _stop(reason, rows, why):
+    """Record ``why`` for the runs ``rows`` (a mask) that have no reason yet."""
+    reason[rows & (reason == "maxiter")] = why
 
 
 def _backtrack(evaluate, x, f, g, p, t0, active, c1=1e-4, shrink=0.5, max_halvings=40):
@@ -80,7 +119,7 @@ def _backtrack(evaluate, x, f, g, p, t0, active, c1=1e-4, shrink=0.5, max_halvin
     return step, x_new, f_new, g_new
 
 
-def _stop_stalled(window, f, active, converged, ftol, patience):
+def _stop_stalled(window, f, active, converged, ftol, patience, reason):
     """Record ``f`` in ``window``; stop (in place) the active runs whose cost fell by less
     than a relative ``ftol`` per iteration over the last ``patience`` iterations."""
     window.append(f.copy())
@@ -88,6 +127,7 @@ def _stop_stalled(window, f, active, converged, ftol, patience):
         old = window.pop(0)
         slow = active & ((old - f) <= ftol * patience * np.abs(f))
         converged |= slow
+        _stop(reason, slow, "ftol")
         active &= ~slow
 
 
@@ -124,6 +164,7 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
     scaled = np.zeros(K, dtype=bool)
     active = np.ones(K, dtype=bool)
     converged = np.zeros(K, dtype=bool)
+    reason = _reasons(K)
     nit = np.zeros(K, dtype=int)
     best_window = [f.copy()]
     history = [float(np.min(f))]
@@ -131,6 +172,7 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
         gnorm = np.linalg.norm(g, axis=1)
         done = active & (gnorm <= gtol * (1 + np.abs(f)))
         converged |= done
+        _stop(reason, done, "gtol")
         active &= ~done
         if not active.any():
             break
@@ -150,6 +192,7 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
         scaled[retry] = False
         stalled = failed & ~retry
         converged |= stalled & (gnorm <= 1e-6 * (1 + np.abs(f)))
+        _stop(reason, stalled, "stalled")
         active &= ~stalled
         s = x_new - x
         y = g_new - g
@@ -171,11 +214,11 @@ def batch_bfgs(objective, x0, *, maxiter=1000, gtol=1e-10, ftol=1e-13, patience=
                                               + sk[:, :, None] * Hy[:, None, :]))
         x, f, g = x_new, f_new, g_new
         nit[moved] += 1
-        _stop_stalled(best_window, f, active, converged, ftol, patience)
+        _stop_stalled(best_window, f, active, converged, ftol, patience, reason)
         history.append(float(np.min(f)))
         if callback is not None:
             callback(it, f)
-    return BatchResult(x, f, nit, converged, history)
+    return BatchResult(x, f, nit, converged, history, reason)
 
 
 def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=0.5,
@@ -277,6 +320,7 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     delta = np.full(K, float(delta0))
     active = np.ones(K, dtype=bool)
     converged = np.zeros(K, dtype=bool)
+    reason = _reasons(K)
     nit = np.zeros(K, dtype=int)
     since_hessian = np.zeros(K, dtype=int)
     shift = np.zeros(K)
@@ -320,20 +364,25 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
             model.refresh(objective, due, x[due], g[due])
             since_hessian[due] = 0
         gnorm = np.linalg.norm(g, axis=1)
-        done = active & ((gnorm <= gtol * (1 + np.abs(f))) | (delta < 1e-12))
+        small = gnorm <= gtol * (1 + np.abs(f))
+        done = active & (small | (delta < 1e-12))
         converged |= done
+        _stop(reason, done & small, "gtol")
+        _stop(reason, done, "radius")
         active &= ~done
-        _stop_stalled(window, f, active, converged, ftol, patience)
+        _stop_stalled(window, f, active, converged, ftol, patience, reason)
         if it in prune:
             running = np.flatnonzero(active)
             keep = running[np.argsort(f[running], kind="stable")[:prune[it]]]
+            _stop(reason, active, "pruned")
+            reason[keep] = "maxiter"
             active[:] = False
             active[keep] = True
         # (The best cost so far: a normalized run's cost may move by rounding.)
         history.append(min(history[-1], float(np.min(f))))
         if callback is not None:
             callback(it, f)
-    return BatchResult(x, f, nit, converged, history)
+    return BatchResult(x, f, nit, converged, history, reason)
 
 
 def _normalize_runs(objective, normalize, rows, x, f, g):
@@ -360,6 +409,7 @@ def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-1
     t = np.full(K, step0)
     active = np.ones(K, dtype=bool)
     converged = np.zeros(K, dtype=bool)
+    reason = _reasons(K)
     nit = np.zeros(K, dtype=int)
     window = [f.copy()]
     history = [float(np.min(f))]
@@ -368,15 +418,16 @@ def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-1
             break
         step, x_new, f_new, g_new = _backtrack(objective.evaluate, x, f, g, -g, t, active)
         moved = active & (step > 0)
+        _stop(reason, active & ~moved, "stalled")
         active &= moved
         t = np.where(moved, 1.2 * np.maximum(step, 1e-300), t)
         x, f, g = x_new, f_new, g_new
         nit[moved] += 1
-        _stop_stalled(window, f, active, converged, ftol, patience)
+        _stop_stalled(window, f, active, converged, ftol, patience, reason)
         history.append(float(np.min(f)))
         if callback is not None:
             callback(it, f)
-    return BatchResult(x, f, nit, converged, history)
+    return BatchResult(x, f, nit, converged, history, reason)
 
 
 #: Fractions of ``maxiter`` after which :func:`halving_schedule` cuts: by default and,

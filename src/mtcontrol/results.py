@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -34,17 +35,73 @@ from ._validation import check_index
 from .activation import sigmoid, softplus
 from .controller import NeuralController
 from .discrete import DiscreteController
-from .exceptions import InvalidInputError
+from .exceptions import ConvergenceWarning, InvalidInputError
 from .iosys import NeuralIOSystem
 from .loops import result_sign
 from .objective import evaluate_cost
+from .optimize import STOP_REASONS
 from .targets import Target, to_statespace
 
-__all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_MESSAGES"]
+__all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_MESSAGES",
+           "stop_status", "warn_unconverged"]
 
 #: Version of the JSON formats written by :meth:`FitResult.save` and
 #: :meth:`AdaptResult.save`.
 FORMAT_VERSION = 1
+
+#: The status of a run that did not converge, by why it stopped
+#: (:data:`mtcontrol.optimize.STOP_REASONS`).
+_NOT_CONVERGED = {"maxiter": 1, "stalled": 5, "pruned": 6}
+
+
+def stop_status(converged, reason=None, nit=0, maxiter=None) -> tuple[int, str]:
+    """``(status, message)`` of a result from the optimizer's verdict on its kept run.
+
+    Parameters
+    ----------
+    converged : bool
+        Whether the run met a convergence test.
+    reason : str, optional
+        Why it stopped (:attr:`mtcontrol.optimize.BatchResult.reason`); without it a
+        run that did not converge counts as having reached ``maxiter``.
+    nit : int
+        Its accepted iterations.
+    maxiter : int, optional
+        The iteration budget (named in the message).
+
+    Returns
+    -------
+    (int, str)
+        A code of :data:`STATUS_MESSAGES` and a sentence that names the cause.
+    """
+    reason = str(reason) if reason is not None else None
+    if converged:
+        why = STOP_REASONS.get(reason, STATUS_MESSAGES[0].split(": ", 1)[1])
+        return 0, f"converged after {nit} iterations: {why}"
+    status = _NOT_CONVERGED.get(reason, 1)
+    if status == 1:
+        budget = f"maxiter = {maxiter}" if maxiter is not None else "maxiter"
+        return 1, (f"not converged: {budget} reached ({nit} steps accepted) before the "
+                   "convergence test was met; the result is the best point found, and a "
+                   "larger maxiter may lower its cost")
+    return status, f"{STATUS_MESSAGES[status]} (after {nit} iterations)"
+
+
+def warn_unconverged(result, stacklevel: int = 3) -> None:
+    """Issue a :class:`~mtcontrol.exceptions.ConvergenceWarning` with the result's
+    message unless its ``status`` is 0 (the fits call it last, so that the warning
+    points at their caller).
+
+    Parameters
+    ----------
+    result : FitResult or AdaptResult
+        A fit.
+    stacklevel : int
+        As for :func:`warnings.warn`, counted from the caller of this function.
+    """
+    if result.status != 0:
+        warnings.warn(f"{type(result).__name__} status {result.status}: {result.message}",
+                      ConvergenceWarning, stacklevel=stacklevel)
 
 class TaskViews:
     """Gains, equilibria and biases derived from ``pre_activation`` by Theorem 1.
@@ -149,10 +206,15 @@ class FitResult(TaskViews, _Persistent):
     method : str
     seed : int or None
     success : bool
-        Whether the optimizer met its convergence test (rather than ``maxiter``).
+        Whether the optimizer met its convergence test (``status == 0``).  It says
+        nothing of the fit's quality: the costs (and, for a closed-loop fit, the loop
+        errors in ``info``) do.
     status : int
-        0 converged, 1 not converged, 2 no stabilizing start (closed-loop fit), 4 no
-        improvement over the trivial controller ``C = 0``; see :data:`STATUS_MESSAGES`.
+        0 converged, 1 ``maxiter`` reached, 2 no stabilizing start (closed-loop fit), 4
+        no improvement over the trivial controller ``C = 0``, 5 the search stalled (no
+        step decreased the cost), 6 stopped by successive halving; see
+        :data:`STATUS_MESSAGES`.  A fit that ends with a status other than 0 issues a
+        :class:`~mtcontrol.exceptions.ConvergenceWarning`.
     message : str
     nit : int
         Iterations of the kept run.
@@ -340,7 +402,7 @@ class FitResult(TaskViews, _Persistent):
 
     @classmethod
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,
-                       start_time, info=None) -> FitResult:
+                       start_time, info=None, reason=None) -> FitResult:
         """The result at the parameter vector ``theta`` of a
         :class:`~mtcontrol.multitask_objective.MultiTaskObjective`.
 
@@ -363,7 +425,9 @@ class FitResult(TaskViews, _Persistent):
         start_time : float
             ``time.perf_counter()`` when the fit started.
         info : dict, optional
-            Method-specific diagnostics.
+            Method-specific diagnostics (its ``maxiter`` is named in the message).
+        reason : str, optional
+            Why the kept run stopped (:attr:`mtcontrol.optimize.BatchResult.reason`).
 
         Returns
         -------
@@ -376,10 +440,7 @@ class FitResult(TaskViews, _Persistent):
         ev = evaluate_cost(W, B, C, sigmoid(z), objective.targets, weights=objective.weights)
         task = np.maximum(ev.task_costs, 0.0)
         cost = float(objective.weights @ task)
-        status = 0 if converged else 1
-        message = STATUS_MESSAGES[status]
-        if not converged:
-            message = f"not converged after {nit} iterations: " + message.split(": ", 1)[1]
+        status, message = stop_status(converged, reason, nit, (info or {}).get("maxiter"))
         trivial = float(objective.weights @ [t.h2_squared for t in objective.targets])
         if method != "closed-loop" and not cost < trivial * (1 - 1e-9):
             # C = 0 is a stationary point, so a run can pass the convergence test there
@@ -469,7 +530,8 @@ class AdaptResult(TaskViews, _Persistent):
     success : bool
         Whether the kept run met its convergence test.
     status : int
-        0 converged, 1 not converged, 3 no feasible start (:data:`STATUS_MESSAGES`).
+        0 converged, 1 ``maxiter`` reached, 3 no feasible start, 5 the search stalled, 6
+        stopped by successive halving (:data:`STATUS_MESSAGES`).
     message : str
     nit : int
     seconds : float

@@ -81,7 +81,7 @@ from ._store import (
     sort_key,
 )
 from .bounds import upper_bound
-from .exceptions import ClusterError, InvalidInputError, TaskError
+from .exceptions import ClusterError, ConvergenceWarning, InvalidInputError, TaskError
 from .fitting import DEFAULT_METHOD, METHODS, fit
 from .targets import as_targets, h2_norm_squared, random_targets
 
@@ -192,7 +192,11 @@ class Task:
         targets = as_targets(self.targets())
         options = {k: getattr(self, k) for k in ("restarts", "maxiter")
                    if getattr(self, k) is not None}
-        result = fit(targets, self.N, seed=self.seed, method=self.method, **options)
+        with warnings.catch_warnings():
+            # The row records it (success); thousands of fits at fixed budgets would
+            # each say so.
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            result = fit(targets, self.N, seed=self.seed, method=self.method, **options)
         bound = float(upper_bound(targets, self.N).value) if self.bound else None
         row = {f: getattr(self, f) for f in TASK_FIELDS if f != "bound"}
         row.update(
