@@ -1,13 +1,17 @@
 """The package's static structure, read from the source with ``ast``.
 
 * no module imports an underscore name from another mtcontrol module (``from .x import _y``);
-* mtcontrol modules are imported at module level only (no imports inside functions);
+* mtcontrol modules are imported at module level only (no imports inside functions),
+  but for the deferred imports of the entry points (:data:`DEFERRED`);
 * the module-level import graph between mtcontrol modules has no cycle;
 * :mod:`mtcontrol.optimize` imports nothing from the package (it is generic numerics);
 * no module is longer than :data:`MAX_LINES` lines.
 """
 
 import ast
+import importlib
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -91,6 +95,11 @@ def imports(name, tree):
 
 IMPORTS = {name: imports(name, tree) for name, tree in TREES.items()}
 
+#: Imports inside a function that are the point of the function: the command line's
+#: entry answers ``--version`` before it imports the commands (and with them NumPy,
+#: SciPy and python-control).  They count in the import graph all the same.
+DEFERRED = {("mtcontrol.cli", "mtcontrol.cli.app")}
+
 
 def test_the_source_tree_is_found():
     assert {"mtcontrol", "mtcontrol.optimize", "mtcontrol.cli"} <= set(MODULES)
@@ -109,13 +118,19 @@ def test_no_private_name_is_imported_from_another_module():
 def test_mtcontrol_modules_are_imported_at_module_level_only():
     # A function-level import hides a dependency (and often a cycle) from the graph.
     bad = [f"{name}:{node.lineno} imports {', '.join(mods)} inside a function or class"
-           for name, found in IMPORTS.items() for node, mods, _, top in found if not top]
+           for name, found in IMPORTS.items() for node, mods, _, top in found
+           if not top and not all((name, m) in DEFERRED for m in mods)]
     assert not bad, "\n".join(bad)
 
 
 def graph():
-    return {name: {m for _, mods, _, top in found if top for m in mods if m != name}
-            for name, found in IMPORTS.items()}
+    edges = {name: {m for _, mods, _, top in found for m in mods if m != name}
+             for name, found in IMPORTS.items()}
+    # The package binds its names on first use (mtcontrol._HOMES), not by import
+    # statements.
+    import mtcontrol
+    edges["mtcontrol"] |= {f"mtcontrol.{m}" for m in mtcontrol._HOMES}
+    return edges
 
 
 def find_cycle(edges):
@@ -184,3 +199,38 @@ def test_no_module_imports_fcntl_at_module_level():
            for node, top in import_statements(tree)
            if top and "fcntl" in [a.name for a in node.names] + [getattr(node, "module", None)]]
     assert not bad, bad
+
+
+def test_the_package_binds_exactly_its_public_names():
+    import mtcontrol
+    homes = [n for names in mtcontrol._HOMES.values() for n in names]
+    assert sorted(homes) == sorted(mtcontrol.__all__) and len(set(homes)) == len(homes)
+    for module, names in mtcontrol._HOMES.items():
+        home = importlib.import_module(f"mtcontrol.{module}")
+        assert all(getattr(mtcontrol, name) is getattr(home, name) for name in names)
+
+
+def test_import_and_version_load_nothing_heavy():
+    # `import mtcontrol` and `mtcontrol --version` (the console script's entry) import
+    # neither NumPy, SciPy nor python-control: 2 s of CPU before (issue 23).
+    code = ("import sys, mtcontrol, mtcontrol.cli\n"
+            "assert mtcontrol.cli.main(['--version']) == 0\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'control', 'matplotlib') if m in sys.modules]\n"
+            "print(heavy)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == [f"mtcontrol {mtcontrol_version()}", "[]"]
+
+
+def test_a_submodule_import_keeps_the_function_named_loops():
+    code = ("import mtcontrol.simulation, mtcontrol\n"
+            "print(callable(mtcontrol.loops), mtcontrol.loops.__module__)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.stdout.split() == ["True", "mtcontrol.loops"], done.stderr
+
+
+def mtcontrol_version():
+    import mtcontrol
+    return mtcontrol.__version__

@@ -10,50 +10,17 @@ The names below are the public interface; each lives in a module of one idea
 :mod:`mtcontrol.fitting`, :mod:`mtcontrol.closed_loop_fit`, :mod:`mtcontrol.adaptation`,
 :mod:`mtcontrol.results`, :mod:`mtcontrol.bounds`, :mod:`mtcontrol.plants`,
 :mod:`mtcontrol.loops`, :mod:`mtcontrol.simulation`, :mod:`mtcontrol.demo`, ...).
+
+``import mtcontrol`` itself imports nothing heavy: the first use of a public name
+imports them all (NumPy, SciPy, python-control with them), so that ``mtcontrol
+--version`` and tools that only read ``mtcontrol.__version__`` start at once.
 """
 
+import importlib
+import sys
+import types
+
 from ._deprecation import forward, install_module_alias
-from .activation import logit, sigmoid, softplus, softplus_inverse
-from .adaptation import adapt
-from .bounds import (
-    impulse_lower_bound,
-    impulse_peak_error,
-    l1_error,
-    scalar_l1_lower_bound,
-    trivial_bound,
-    upper_bound,
-)
-from .closed_loop_fit import fit_closed_loop
-from .controller import EquilibriumInfo, NeuralController
-from .demo import run_demo
-from .exceptions import (
-    ConvergenceWarning,
-    EquilibriumError,
-    InvalidInputError,
-    MtcontrolError,
-    NotHurwitzError,
-    UnsafeSwitchWarning,
-)
-from .fitting import fit
-from .io import load_targets, save_targets
-from .loops import feedback_loop, loop_errors, loops, neural_loop
-from .lti import spectral_abscissa
-from .objective import CostEvaluation, cost_and_gradient, evaluate_cost, task_costs
-from .plants import benchmark_controllers, benchmark_plants, lqg_controller
-from .realization import LinearRange, linear_range, realize
-from .results import AdaptResult, FitResult
-from .simulation import nonlinear_impulse_response
-from .switching import simulate_switching, tracking, transition_risks
-from .targets import (
-    Plant,
-    Target,
-    as_plant,
-    as_target,
-    as_targets,
-    h2_norm_squared,
-    random_targets,
-    to_statespace,
-)
 
 __version__ = "0.2.0"
 
@@ -106,7 +73,69 @@ install_module_alias(f"{__name__}.adapt", {
 _MOVED = {"MultiTaskObjective": "multitask_objective.MultiTaskObjective"}
 
 
+#: The module that defines each public name (imported on first use).
+_HOMES = {
+    "activation": ("logit", "sigmoid", "softplus", "softplus_inverse"),
+    "adaptation": ("adapt",),
+    "bounds": (
+        "impulse_lower_bound", "impulse_peak_error", "l1_error", "scalar_l1_lower_bound",
+        "trivial_bound", "upper_bound",
+    ),
+    "closed_loop_fit": ("fit_closed_loop",),
+    "controller": ("EquilibriumInfo", "NeuralController"),
+    "demo": ("run_demo",),
+    "exceptions": (
+        "ConvergenceWarning", "EquilibriumError", "InvalidInputError", "MtcontrolError",
+        "NotHurwitzError", "UnsafeSwitchWarning",
+    ),
+    "fitting": ("fit",),
+    "io": ("load_targets", "save_targets"),
+    "loops": ("feedback_loop", "loop_errors", "loops", "neural_loop"),
+    "lti": ("spectral_abscissa",),
+    "objective": ("CostEvaluation", "cost_and_gradient", "evaluate_cost", "task_costs"),
+    "plants": ("benchmark_controllers", "benchmark_plants", "lqg_controller"),
+    "realization": ("LinearRange", "linear_range", "realize"),
+    "results": ("AdaptResult", "FitResult"),
+    "simulation": ("nonlinear_impulse_response",),
+    "switching": ("simulate_switching", "tracking", "transition_risks"),
+    "targets": (
+        "Plant", "Target", "as_plant", "as_target", "as_targets", "h2_norm_squared",
+        "random_targets", "to_statespace",
+    ),
+}
+
+
+def _load() -> None:
+    """Import the modules of the public interface and bind its names here."""
+    for module, names in _HOMES.items():
+        home = importlib.import_module(f"{__name__}.{module}")
+        globals().update({name: getattr(home, name) for name in names})
+
+
 def __getattr__(name):
+    if name in __all__:
+        _load()
+        return globals()[name]
     if name in _MOVED:
         return forward(f"mtcontrol.{name}", _MOVED[name])
     raise AttributeError(f"module 'mtcontrol' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """The package module.  Importing the submodule :mod:`mtcontrol.loops` would bind
+    it here under the name of the function :func:`mtcontrol.loops`; that binding is
+    dropped, so that the name keeps meaning the function (as when everything was
+    imported with the package)."""
+
+    def __setattr__(self, name, value):
+        if (name in __all__ and isinstance(value, types.ModuleType)
+                and value.__name__ == f"{__name__}.{name}"):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -4,7 +4,8 @@ Schema of a targets file: a JSON list of objects ``{"A": [[...]], "B": [[...]],
 "C": [[...]]}`` (row-major nested lists; an optional ``"D"`` must be all zeros and an
 optional ``"name"`` labels the target), or an object ``{"targets": [...]}`` holding
 such a list.  A :class:`~mtcontrol.results.FitResult` file is also accepted: its
-targets are read.
+targets are read.  A plants file (:func:`load_plants`) has the same schema (or
+``{"plants": [...]}``); its systems may be unstable.
 """
 
 from __future__ import annotations
@@ -13,11 +14,11 @@ from pathlib import Path
 
 from ._serialize import atomic_write_text, dumps, json_matrix_problem, read_json
 from .exceptions import InvalidInputError
-from .targets import Target, as_targets
+from .targets import Plant, Target, as_plant, as_targets
 
 __all__ = ["load_targets", "load_target", "save_targets", "targets_to_json", "read_json",
            "write_json", "read_target_objects", "targets_from_objects", "target_object_problem",
-           "target_sizes"]
+           "target_sizes", "load_plants"]
 
 
 def load_targets(path) -> list[Target]:
@@ -41,7 +42,7 @@ def load_targets(path) -> list[Target]:
     return targets_from_objects(read_target_objects(path), path)
 
 
-def read_target_objects(path) -> list[dict]:
+def read_target_objects(path, kind: str = "target") -> list[dict]:
     """The target objects of a targets file, as parsed, their form checked: a list of
     ``{A, B, C}`` objects whose matrices are lists of numbers (not strings, ``true`` or
     ``null``).  :func:`targets_from_objects` validates them as systems.
@@ -50,24 +51,46 @@ def read_target_objects(path) -> list[dict]:
     ----------
     path : str or os.PathLike
         The JSON file.
+    kind : {"target", "plant"}
+        What the file holds (its key ``kind + "s"``, and how errors name it).
 
     Returns
     -------
     list of dict
     """
     path = Path(path)
-    data = read_json(path, "targets file")
-    if isinstance(data, dict) and "targets" in data:
-        data = data["targets"]
+    data = read_json(path, f"{kind}s file")
+    if isinstance(data, dict) and f"{kind}s" in data:
+        data = data[f"{kind}s"]
     if not isinstance(data, list):
-        raise InvalidInputError(f"targets file {path}: expected a list of {{A, B, C}} objects")
+        raise InvalidInputError(f"{kind}s file {path}: expected a list of {{A, B, C}} "
+                                "objects")
     if not data:
-        raise InvalidInputError(f"targets file {path} holds no targets (an empty list)")
+        raise InvalidInputError(f"{kind}s file {path} holds no {kind}s (an empty list)")
     for i, item in enumerate(data):
         problem = target_object_problem(item)
         if problem:
-            raise InvalidInputError(f"targets file {path}: target {i} {problem}")
+            raise InvalidInputError(f"{kind}s file {path}: {kind} {i} {problem}")
     return data
+
+
+def load_plants(path) -> list[Plant]:
+    """Read and validate plants from a JSON file (the targets' schema; stable or not).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    list of Plant
+    """
+    objects = read_target_objects(path, "plant")
+    try:
+        return [as_plant(o, f"plant {i}") for i, o in enumerate(objects)]
+    except ValueError as exc:
+        raise InvalidInputError(f"plants file {path}: {exc}") from None
 
 
 def target_object_problem(item) -> str | None:

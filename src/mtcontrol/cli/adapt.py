@@ -2,19 +2,30 @@
 
 from __future__ import annotations
 
-import argparse
+import warnings
 
+from .._serialize import dumps
 from ..adaptation import adapt
+from ..exceptions import ConvergenceWarning
 from ..fitting import METHODS, fit
 from ..io import load_target
 from ..results import FitResult
-from .common import add_common_arguments, check_options, emit, format_table, output_file
+from .common import (
+    HelpFormatter,
+    add_common_arguments,
+    check_options,
+    finish,
+    format_table,
+    one_standard_output,
+    output_file,
+    save_documents,
+)
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "adapt", help="adapt a fitted controller to a new task by its bias alone",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
         description=(
             "Keep W, B, C of a fitted controller and fit only the new task's bias d "
             "(through its pre-activation z, N numbers). Prints the adapted H2 error, the "
@@ -32,29 +43,54 @@ def register(sub) -> None:
     p.add_argument("--no-joint", action="store_true",
                    help="skip the joint fit (it costs a full fit of M + 1 targets)")
     p.add_argument("--out", metavar="ADAPT.json",
-                   help="write the result (mtcontrol.AdaptResult, version 1) here")
+                   help="write the result (mtcontrol.AdaptResult, version 1) here ('-': "
+                        "to standard output)")
+    p.add_argument("--json", metavar="OUT.json",
+                   help="write the printed figures as JSON here ('-': to standard output)")
     add_common_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     check_options(args)
-    output_file(args.out, "--out",
-                inputs=[("RESULT.json", args.result), ("TARGET.json", args.target)])
+    inputs = [("RESULT.json", args.result), ("TARGET.json", args.target)]
+    one_standard_output(out=args.out, json=args.json)
+    output_file(args.out, "--out", inputs=inputs)
+    output_file(args.json, "--json", inputs=inputs)
     result = FitResult.load(args.result)
     target = load_target(args.target)
-    adapted = adapt(result, target, restarts=args.restarts, seed=args.seed,
-                    progress=args.progress)
-    saved = [adapted.save(args.out)] if args.out else []  # before the joint fit
+    with warnings.catch_warnings():
+        # The report prints the message (the JSON holds it), which says it.
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        adapted = adapt(result, target, restarts=args.restarts, seed=args.seed,
+                        progress=args.progress)
+    first = [(args.out, dumps(adapted.to_dict()))]
+    saved = save_documents(first)           # before the joint fit
     joint = None
     if not args.no_joint:
         method = result.method if result.method in METHODS else "multistart"
-        joint_fit = fit(list(result.targets) + [target], result.N,
-                        seed=result.seed if result.seed is not None else 0, method=method,
-                        z_max=result.z_max, progress=args.progress)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            joint_fit = fit(list(result.targets) + [target], result.N,
+                            seed=result.seed if result.seed is not None else 0,
+                            method=method, z_max=result.z_max, progress=args.progress)
         joint = float(joint_fit.task_costs[-1])
-    emit(report(adapted, joint) + "".join(f"\nsaved {path}" for path in saved), saved)
+    second = [(args.json, dumps(record(adapted, joint)))]
+    saved += save_documents(second)
+    finish(report(adapted, joint), first + second, saved)
     return 0
+
+
+def record(adapted, joint=None) -> dict:
+    """The figures ``mtcontrol adapt`` prints, as the JSON ``--json`` writes."""
+    trivial = adapted.trivial
+    return {"h2_error": float(adapted.h2_error), "trivial": float(trivial),
+            "relative": float(adapted.h2_error / trivial) if trivial > 0 else float("inf"),
+            "joint_h2_error": joint, "success": bool(adapted.success),
+            "status": int(adapted.status), "message": adapted.message,
+            "neurons": [{"z": float(z), "D": float(D), "bias": float(d), "x_eq": float(x)}
+                        for z, D, d, x in zip(adapted.pre_activation, adapted.D,
+                                              adapted.bias, adapted.x_eq)]}
 
 
 def report(adapted, joint=None) -> str:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import math
+import warnings
 
 from .._memory import check_bounds_memory, check_fit_memory
+from .._serialize import dumps
 from .._validation import check_positive_int
 from ..bounds import (
     impulse_lower_bound,
@@ -14,16 +15,18 @@ from ..bounds import (
     scalar_l1_lower_bound,
     upper_bound,
 )
+from ..exceptions import ConvergenceWarning
 from ..fitting import fit
-from ..io import write_json
 from .common import (
+    HelpFormatter,
     add_common_arguments,
     add_target_arguments,
     check_options,
-    emit,
+    finish,
     input_files,
     output_file,
     read_targets,
+    save_documents,
 )
 
 NOT_SCALAR = "targets are not first-order SISO with b c > 0"
@@ -32,7 +35,7 @@ NOT_SCALAR = "targets are not first-order SISO with b c > 0"
 def register(sub) -> None:
     p = sub.add_parser(
         "bounds", help="upper and lower bounds on the multi-task cost (Theorems 3-5)",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
         description=(
             "Evaluate the bounds of Section 4 of the paper for a target set and a\n"
             "controller order N:\n\n"
@@ -52,20 +55,22 @@ def register(sub) -> None:
             "when Theorem 5 applies and N = 1) are printed beside the bounds."),
         epilog=("examples:\n"
                 "  mtcontrol bounds targets.json --order 4\n"
-                "  mtcontrol bounds --random 5 --target-seed 3 --order 2 --fit --json out.json"),
+                "  mtcontrol bounds --random 5 --target-seed 3 --order 2 --fit --json out.json\n"
+                "  mtcontrol bounds targets.json --order 2 --json - | python -m json.tool"),
     )
     add_target_arguments(p)
     p.add_argument("--order", "-N", type=int, required=True, metavar="N",
                    help="controller order N (number of neurons)")
     p.add_argument("--fit", action="store_true",
                    help="also fit a controller and print its cost and J_2 beside the bounds")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the fit's random starts (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fit's random starts")
     p.add_argument("--restarts", type=int, default=4,
-                   help="random starts of the fit besides the construction (default 4)")
+                   help="random starts of the fit besides the construction")
     p.add_argument("--maxiter", type=int, default=None,
-                   help="iterations per start of the fit (default: fit's default)")
-    p.add_argument("--json", metavar="OUT.json", help="also write every figure to this JSON file")
+                   help="iterations per start of the fit (default: the fit's budget)")
+    p.add_argument("--json", metavar="OUT.json",
+                   help="also write every figure to this JSON file ('-': to standard "
+                        "output, instead of the table)")
     add_common_arguments(p)
     p.set_defaults(func=run)
 
@@ -118,21 +123,25 @@ def run(args) -> int:
                   "sharp_value": t5.sharp_value, "sharp_pair": t5.sharp_pair}}
     if args.fit:
         rows += _fit_rows(args, targets, ub, t5, record)
-    saved = [write_json(args.json, record)] if args.json else []
-    emit(f"M = {ub.M} targets, controller order N = {ub.N}\n\n{format_rows(rows)}"
-         + "".join(f"\n\nsaved {path}" for path in saved), saved)
+    documents = [(args.json, dumps(record))]
+    finish(f"M = {ub.M} targets, controller order N = {ub.N}\n\n{format_rows(rows)}\n",
+           documents, save_documents(documents))
     return 0
 
 
 def _fit_rows(args, targets, ub, t5, record):
     init = ub.construction.as_init() if math.isfinite(ub.construction.cost) else None
-    result = fit(targets, args.order, seed=args.seed, restarts=max(args.restarts, 1),
-                 maxiter=args.maxiter, init=init, progress=args.progress)
+    with warnings.catch_warnings():
+        # The table prints it: the fit's status and message are in the record.
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        result = fit(targets, args.order, seed=args.seed, restarts=max(args.restarts, 1),
+                     maxiter=args.maxiter, init=init, progress=args.progress)
     J2 = impulse_peak_error(result)
     rows = [["fitted cost J", result.cost, f"{result.method}, {result.nit} iterations"],
             ["fitted J_2", J2, "peak impulse-response error of the fit"]]
     record["fit"] = {"cost": result.cost, "J2": J2, "nit": result.nit,
-                     "success": result.success, "seed": args.seed}
+                     "success": result.success, "status": result.status,
+                     "message": result.message, "seed": args.seed}
     if t5 is not None and args.order == 1:
         J1 = l1_error(result)
         rows.append(["fitted J_1", J1, "L1 impulse-response error of the fit"])

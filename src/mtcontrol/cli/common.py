@@ -5,16 +5,39 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import textwrap
 
-from .._serialize import check_output_dir, check_output_file
+from .._serialize import atomic_write_text, check_output_dir, check_output_file
 from .._validation import check_positive_float, check_positive_int, check_seed
-from ..exceptions import MtcontrolError
+from ..exceptions import InvalidInputError, MtcontrolError
 from ..io import read_target_objects, target_sizes, targets_from_objects
 from ..targets import as_targets, random_targets
 
 
 class StandardOutputError(MtcontrolError):
     """Standard output cannot be written (a full disk, ``> /dev/full``)."""
+
+
+#: The file name that means standard output (``--out -``, ``--json -``).
+STDOUT = "-"
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """The help of every command: an option's default is shown once, where it is a
+    value and its help does not already state it (never "(default: None)"), and a
+    description or epilog laid out in lines keeps its lines."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+    def _fill_text(self, text, width, indent):
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return textwrap.fill(" ".join(text.split()), width, initial_indent=indent,
+                             subsequent_indent=indent)
 
 
 def add_target_arguments(parser) -> None:
@@ -34,14 +57,11 @@ def add_target_arguments(parser) -> None:
 def add_common_arguments(parser) -> None:
     """``--progress`` / ``--no-progress`` (default: a bar only on a terminal) and
     ``--debug`` (also accepted before the subcommand)."""
-    # "%(default).0s" prints nothing; it keeps ArgumentDefaultsHelpFormatter from
-    # appending "(default: None)".
     parser.add_argument("--progress", dest="progress", action="store_const", const=True,
                         default=None, help="show progress bars even when stderr is not a "
-                                           "terminal (default: only on a terminal)"
-                                           "%(default).0s")
+                                           "terminal (default: only on a terminal)")
     parser.add_argument("--no-progress", dest="progress", action="store_const", const=False,
-                        help="never show progress bars%(default).0s")
+                        help="never show progress bars")
     parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the Python traceback of an error")
 
@@ -60,10 +80,37 @@ def check_options(args) -> None:
 
 
 def output_file(path, option: str, inputs=()):
-    """``path`` checked as a file a save can write (or ``None``); call before any work.
-    ``inputs`` are ``(name, path)`` pairs of the files the command reads: the output
-    may not be one of them."""
-    return None if path is None else check_output_file(path, option, inputs=inputs)
+    """``path`` checked as a file a save can write (``None`` and ``-``, standard output,
+    pass); call before any work.  ``inputs`` are ``(name, path)`` pairs of the files the
+    command reads: the output may not be one of them."""
+    if path is None or path == STDOUT:
+        return path
+    return check_output_file(path, option, inputs=inputs)
+
+
+def one_standard_output(**paths) -> None:
+    """Refuse two options that both write to standard output (``-``)."""
+    piped = [f"--{name.replace('_', '-')}" for name, path in paths.items() if path == STDOUT]
+    if len(piped) > 1:
+        raise InvalidInputError(f"{' and '.join(piped)} are all '-' (standard output): "
+                                "give all but one of them a file name")
+
+
+def save_documents(documents) -> list:
+    """Write each ``(path, JSON text)`` whose path is a file name, atomically; returns
+    the files written (``None`` and ``-`` are skipped)."""
+    return [atomic_write_text(path, text) for path, text in documents
+            if path not in (None, STDOUT)]
+
+
+def finish(report: str, documents, saved) -> None:
+    """Print the command's ``report`` and the files ``saved`` -- or, when a document's
+    path is ``-``, that document alone, so that standard output is JSON."""
+    piped = [text for path, text in documents if path == STDOUT]
+    if piped:
+        emit(piped[0], saved)
+    else:
+        emit(report + "".join(f"\nsaved {path}" for path in saved), saved)
 
 
 def max_memory(gib):
@@ -83,6 +130,9 @@ def input_files(args):
 def output_dir(path, option: str, files=()):
     """``path`` checked as a directory in which the command can write ``files`` (names);
     call before any work."""
+    if path == STDOUT:
+        raise InvalidInputError(f"{option}: '-' (standard output) names a file, and this "
+                                "command writes a directory of files; give a directory")
     return check_output_dir(path, option, files=files)
 
 

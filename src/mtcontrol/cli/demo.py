@@ -1,4 +1,4 @@
-"""``mtcontrol demo``: the paper's Fig. 2 example end to end (:func:`mtcontrol.run_demo`)."""
+"""``mtcontrol demo``: the paper's Figure 2 example end to end (:func:`mtcontrol.run_demo`)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,20 @@ from .._validation import (
 from ..demo import FILES, run_demo
 from ..exceptions import InvalidInputError
 from ..realization import DEFAULT_OUTPUT
-from .common import add_common_arguments, emit, format_table, max_memory, output_dir
+from .common import (
+    HelpFormatter,
+    add_common_arguments,
+    emit,
+    format_table,
+    max_memory,
+    output_dir,
+)
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "demo", help="the Fig. 2 example: four plants, one neural controller, switching",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
         description=(
             "Design LQG controllers for the paper's aircraft, pendulum, pendulum with "
             "friction and bicycle, fit one neural controller to all four (the paper's "
@@ -57,7 +64,7 @@ def register(sub) -> None:
                         "largest dynamic range; unset: the best cost")
     p.add_argument("--max-memory", type=float, default=None, metavar="GIB",
                    help="refuse fits whose estimated memory exceeds GIB gibibytes "
-                        "(default: the memory available; inf: no check)%(default).0s")
+                        "(default: the memory available; inf: no check)")
     add_common_arguments(p)
     p.set_defaults(func=run)
 

@@ -1,8 +1,7 @@
-"""``mtcontrol reproduce``: the paper's Figs. 3, 4 and 5 as a resumable parallel sweep."""
+"""``mtcontrol reproduce``: the paper's Figures 3, 4 and 5 as a resumable parallel sweep."""
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -22,7 +21,14 @@ from ..experiments import (
 from ..fitting import DEFAULT_METHOD, METHODS
 from ..plots import box_plot, mean_plot
 from ..sweep import CSV_NAME, JSONL_NAME, STORE_FILES, run_sweep
-from .common import add_common_arguments, check_options, emit, format_table, output_dir
+from .common import (
+    HelpFormatter,
+    add_common_arguments,
+    check_options,
+    emit,
+    format_table,
+    output_dir,
+)
 
 DESCRIPTION = """\
 Run the paper's random-target experiments and compare them with its numbers.
@@ -45,7 +51,7 @@ ORDERS = ("fig3", "the controller orders N of fig3")
 def register(sub) -> None:
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Figs. 3-5 (resumable, parallel, Dask)",
-        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=DESCRIPTION, formatter_class=HelpFormatter)
     p.add_argument("figure", choices=[*FIGURES, "all"], help="which figure(s)")
     p.add_argument("--quick", action="store_true",
                    help=f"fewer sets ({PROTOCOLS['fig3'].quick_sets} for fig3, "
