@@ -8,6 +8,11 @@ balanced by a diagonal similarity of powers of 2 (:func:`balancing_exponents`, e
 every Gramian block is refined with residuals in double-double (:mod:`mtcontrol._dd`)
 and the traces and their difference are formed in double-double: :func:`h2_squared`,
 :func:`gramian`, :func:`h2_error`.  Nothing here is specific to the paper.
+
+The first solve of each block is LAPACK's Bartels-Stewart (through SciPy) by default;
+``solver="slycot"`` makes it SLICOT's (``sb03md`` on the same Schur form, ``sb04md``),
+with the optional extra ``mtcontrol[slycot]``.  The refinement that follows is the
+same, and so is the accuracy.
 """
 
 from __future__ import annotations
@@ -19,18 +24,36 @@ import scipy.linalg
 from scipy.linalg.lapack import dtrsyl as _trsyl
 
 from ._dd import Accumulator, two_sum
+from .exceptions import InvalidInputError, MissingDependencyError
+
+try:  # SLICOT, the optional extra mtcontrol[slycot]
+    import slycot
+except ImportError:  # pragma: no cover - depends on the installation
+    slycot = None
 
 __all__ = ["h2_squared", "balancing_exponents", "scale_realization",
-           "Gramian", "gramian", "H2Error", "h2_error"]
+           "Gramian", "gramian", "H2Error", "h2_error", "SOLVERS"]
+
+#: The first solves of :func:`gramian` and :func:`h2_error` (module docstring).
+SOLVERS = ("scipy", "slycot")
 
 _EPS = np.finfo(float).eps
 
 
-def h2_squared(A, B, C) -> float:
+def h2_squared(A, B, C, *, solver="scipy") -> float:
     """``||(A, B, C)||_H2^2 = tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for
     internal realizations), accurate to about 1e-14 relative (:func:`gramian`).
     """
-    return gramian(A, B, C).h2
+    return gramian(A, B, C, solver=solver).h2
+
+
+def _check_solver(solver):
+    if solver not in SOLVERS:
+        raise InvalidInputError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if solver == "slycot" and slycot is None:
+        raise MissingDependencyError("solver='slycot' needs Slycot: pip install "
+                                     "'mtcontrol[slycot]'")
+    return solver
 
 
 # -- well-scaled realizations -----------------------------------------------------------
@@ -174,7 +197,19 @@ def _solve(left: _Schur, right: _Schur, Q, *, left_t=False, right_t=False):
     return left.U @ (Y / scale) @ right.U.T
 
 
-def _refined_sylvester(left: _Schur, right: _Schur, Q):
+def _first_solve(left: _Schur, right: _Schur, Q, solver):
+    """``X`` with ``A X + X B^T = Q``: :func:`_solve`, or SLICOT's solvers (a Lyapunov
+    equation on the Schur form already computed)."""
+    if solver == "scipy":
+        return _solve(left, right, Q, right_t=True)
+    if left is right:   # SLICOT solves op(A)^T X + X op(A) = scale Q; op(A) = A^T here
+        X, scale = slycot.sb03md57(left.T.copy(), left.U.copy(), Q.copy(), dico="C",
+                                   fact="F", trana="T")[2:4]
+        return X / scale
+    return slycot.sb04md(Q.shape[0], Q.shape[1], left.A.copy(), right.A.T.copy(), Q.copy())
+
+
+def _refined_sylvester(left: _Schur, right: _Schur, Q, solver="scipy"):
     """``X`` with ``A X + X B^T = Q`` as a double-double pair, and the size of the last
     correction relative to ``X`` (an estimate of what is left of the error).
 
@@ -186,7 +221,7 @@ def _refined_sylvester(left: _Schur, right: _Schur, Q):
     Algorithms", sec. 12.1, with a residual in twice the precision).
     """
     A, Bt = left.A, right.A.T
-    hi = _solve(left, right, Q[0] + Q[1], right_t=True)
+    hi = _first_solve(left, right, Q[0] + Q[1], solver)
     lo = np.zeros_like(hi)
     size = max(float(np.max(np.abs(hi), initial=0.0)), 1e-300)
     last = np.inf
@@ -258,7 +293,7 @@ class Gramian:
     schur: _Schur
 
 
-def gramian(A, B, C) -> Gramian:
+def gramian(A, B, C, *, solver="scipy") -> Gramian:
     """:class:`Gramian` of ``(A, B, C)`` (Hurwitz ``A``), on its balanced realization.
 
     Parameters
@@ -266,15 +301,18 @@ def gramian(A, B, C) -> Gramian:
     A : (n, n) array_like
     B : (n, m) array_like
     C : (p, n) array_like
+    solver : {"scipy", "slycot"}
+        The first solve (module docstring).
 
     Returns
     -------
     Gramian
     """
+    solver = _check_solver(solver)
     A, B, C = scale_realization(*(np.asarray(X, dtype=float) for X in (A, B, C)),
                                 balancing_exponents(A, B, C))
     schur = _Schur(A)
-    P, last = _refined_sylvester(schur, schur, _outer_dd(B, B, -1.0))
+    P, last = _refined_sylvester(schur, schur, _outer_dd(B, B, -1.0), solver)
     P = ((P[0] + P[0].T) / 2, (P[1] + P[1].T) / 2)
     h2 = _trace_dd(C, P, C)
     value = float(h2[0] + h2[1])
@@ -307,7 +345,7 @@ class H2Error:
     gradient: tuple | None = None
 
 
-def h2_error(first, A2, B2, C2, *, gradient=False) -> H2Error:
+def h2_error(first, A2, B2, C2, *, gradient=False, solver="scipy") -> H2Error:
     """The squared H2 norm of ``Sigma_1 - Sigma_2``, accurate on any realization.
 
     With the error system ``A_e = blkdiag(A_1, A_2)``, ``B_e = [B_1; B_2]``,
@@ -331,20 +369,23 @@ def h2_error(first, A2, B2, C2, *, gradient=False) -> H2Error:
     C2 : (p, N) array_like
     gradient : bool
         Also return the Theorem 2 blocks for ``(A2, B2, C2)``.
+    solver : {"scipy", "slycot"}
+        The first solves (module docstring).
 
     Returns
     -------
     H2Error
     """
+    solver = _check_solver(solver)
     if not isinstance(first, Gramian):
-        first = gramian(*first)
+        first = gramian(*first, solver=solver)
     A2, B2, C2 = (np.asarray(X, dtype=float) for X in (A2, B2, C2))
     e = balancing_exponents(A2, B2, C2)
     A2, B2, C2 = scale_realization(A2, B2, C2, e)
     B1, C1 = first.B, first.C
     S1, S2 = first.schur, _Schur(A2)
-    P12, last12 = _refined_sylvester(S1, S2, _outer_dd(B1, B2, -1.0))
-    P22, last22 = _refined_sylvester(S2, S2, _outer_dd(B2, B2, -1.0))
+    P12, last12 = _refined_sylvester(S1, S2, _outer_dd(B1, B2, -1.0), solver)
+    P22, last22 = _refined_sylvester(S2, S2, _outer_dd(B2, B2, -1.0), solver)
     P22 = ((P22[0] + P22[0].T) / 2, (P22[1] + P22[1].T) / 2)
     S12 = _trace_dd(C1, P12, C2)
     S22 = _trace_dd(C2, P22, C2)

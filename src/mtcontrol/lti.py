@@ -17,8 +17,19 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import minimize_scalar
 
+from .exceptions import InvalidInputError, MissingDependencyError
+
+try:  # SLICOT, the optional extra mtcontrol[slycot]
+    import slycot
+except ImportError:  # pragma: no cover - depends on the installation
+    slycot = None
+
 __all__ = ["gramians", "HSV_RTOL", "BalancedRealization", "balanced_realization", "hinf_norm",
-           "peak_norm", "time_grid", "impulse_response", "poles", "spectral_abscissa"]
+           "HINF_METHODS", "peak_norm", "time_grid", "impulse_response", "poles",
+           "spectral_abscissa"]
+
+#: The methods of :func:`hinf_norm`.
+HINF_METHODS = ("auto", "slycot", "scipy")
 
 _EPS = np.finfo(float).eps
 
@@ -181,13 +192,19 @@ def _frequency_peak(A, B, C, lam):
     return best
 
 
-def hinf_norm(A, B, C, *, tol=1e-10) -> float:
+def hinf_norm(A, B, C, *, tol=1e-10, method="auto") -> float:
     """H-infinity norm of ``(A, B, C)`` (zero feedthrough, ``A`` Hurwitz).
 
-    Computed with python-control's :func:`control.system_norm` (``p="inf"``, its SciPy
-    Hamiltonian bisection; Slycot is not required) and checked against an attained
-    frequency-response peak ``max_w ||G(jw)||_2`` (log grid, the modes' frequencies,
-    refined by Brent's method); the larger of the two is returned.
+    ``method="slycot"`` (the default ``"auto"`` where Slycot is installed, the extra
+    ``mtcontrol[slycot]``): SLICOT's ``ab13dd`` (the Bruinsma-Steinbuch iteration on
+    the equilibrated system), and the frequency response at the peak frequency it
+    reports; the larger is returned.
+
+    ``method="scipy"`` (``"auto"`` without Slycot): python-control's
+    :func:`control.system_norm` (``p="inf"``, its SciPy Hamiltonian bisection)
+    checked against an attained frequency-response peak ``max_w ||G(jw)||_2`` (log
+    grid, the modes' frequencies, refined by Brent's method); the larger of the two
+    is returned.
 
     Three limits of that routine (python-control 0.10.2) are worked around: its
     bisection starts from [0, 1] and never ends for a zero system, so the gain is scaled
@@ -200,10 +217,17 @@ def hinf_norm(A, B, C, *, tol=1e-10) -> float:
     never found to overestimate by more than 1e-9 relative), which the attained peak
     corrects.
     """
+    if method not in HINF_METHODS:
+        raise InvalidInputError(f"method must be one of {HINF_METHODS}, got {method!r}")
+    if method == "slycot" and slycot is None:
+        raise MissingDependencyError("method='slycot' needs Slycot: pip install "
+                                     "'mtcontrol[slycot]'")
     A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
     n = A.shape[0]
     if n == 0 or not np.any(B) or not np.any(C):
         return 0.0
+    if method == "slycot" or (method == "auto" and slycot is not None):
+        return _hinf_slycot(A, B, C, tol)
     lam = np.linalg.eigvals(A)
     peak = _frequency_peak(A, B, C, lam)
     if peak <= 1e-300:
@@ -214,6 +238,15 @@ def hinf_norm(A, B, C, *, tol=1e-10) -> float:
     sys = control.ss(A, B / peak, C, np.zeros((C.shape[0], B.shape[1])))
     value = control.system_norm(sys, p="inf", tol=tol, method="scipy", print_warning=False)
     return max(float(value) * peak, peak)
+
+
+def _hinf_slycot(A, B, C, tol):
+    """:func:`hinf_norm` by SLICOT's ``ab13dd``."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    gpeak, fpeak = slycot.ab13dd("C", "I", "S", "Z", n, m, p, A, np.eye(n), B, C,
+                                 np.zeros((p, m)), tol)
+    at_peak = float(_sigma_max(A, B, C, float(fpeak))[0]) if np.isfinite(fpeak) else 0.0
+    return max(float(gpeak), at_peak)
 
 
 def _peak_grid_values(A, B, C, h, K):
