@@ -28,11 +28,13 @@ from mtcontrol import random_targets
 
 
 def print(*parts):
-    """Print wrapped to 88 columns, continuation lines indented under the first."""
+    """Print wrapped to 80 columns (the documentation quotes it), continuation lines
+    indented under the first."""
     text = " ".join(str(p) for p in parts)
     for line in text.split("\n"):
         indent = " " * (len(line) - len(line.lstrip()))
-        builtins.print(textwrap.fill(line, 88, subsequent_indent=indent + "  ")
+        builtins.print(textwrap.fill(line, 80, subsequent_indent=indent + "  ",
+                                     break_on_hyphens=False)
                        if line.strip() else "")
 
 
@@ -274,7 +276,7 @@ def main():
           f"above the transposed reading in {viol_t}; identity max deviation "
           f"{worst_id:.1e} of the trivial bound ({unreliable} ill-conditioned sets skipped)")
 
-    print("\nTheorem 3 against the trivial bound (zero controller) on the Fig. 4/5 sets, N = 4:")
+    print("\nTheorem 3 against the trivial bound (zero controller), Fig. 4/5 sets, N = 4:")
     from mtcontrol.experiments import protocol_tasks
     above = rows = 0
     for task in protocol_tasks("fig4"):

@@ -1,14 +1,19 @@
 """Sphinx configuration of the mtcontrol documentation.
 
 ``python -m sphinx -W -b html docs docs/_build/html`` from the repository root builds it.
-Two pages are written here, before the build, so that they never go stale:
+What the pages show is written here, before the build, so that it never goes stale:
 
 * ``api.rst``: the API reference, one autosummary entry per name in
   ``mtcontrol.__all__`` (a name added to the package appears without editing any page);
-* the tutorial's output (``_generated/``): ``docs/tutorial.py`` is executed when its
-  output is missing or older than the script or the package.
+* the output of the scripts the pages quote (``_generated/``): ``docs/tutorial.py``
+  and ``docs/own_plants.py`` are executed when their output is missing or older than
+  the script or the package;
+* the examples gallery (``examples/index.rst``): every script of ``docs/examples`` is
+  executed the same way, its printed output and its matplotlib figures kept, and the
+  page lists them with the code.
 """
 
+import ast
 import importlib.util
 import os
 import subprocess
@@ -52,15 +57,16 @@ numpydoc_xref_param_type = False
 default_role = "literal"
 intersphinx_mapping = {}
 templates_path = []
-exclude_patterns = ["_build", "_generated/*.txt"]
+exclude_patterns = ["_build", "_generated/*.txt", "_generated/**/*.txt"]
 html_theme = "alabaster"
 html_static_path = []
 html_theme_options = {"description": "One neural controller, many linear tasks",
                       "fixed_sidebar": True, "page_width": "1100px"}
 
 # The submodules documented beside the top-level names (their own __all__).
-MODULES = ["activation", "lti", "h2", "targets", "io", "controller", "coordinates", "objective",
-           "multitask_objective", "optimize", "bounds", "l1_bound", "results", "starts",
+MODULES = ["activation", "lti", "h2", "targets", "io", "iosys", "controller", "coordinates",
+           "objective", "multitask_objective", "optimize", "bounds", "l1_bound", "results",
+           "starts",
            "loops", "closed_loop_objective", "closed_loop_fit", "fitting", "adaptation",
            "simulation", "plants", "sweep", "experiments", "plots", "demo"]
 
@@ -100,17 +106,81 @@ def write_api_page():
         page.write_text(text)
 
 
-def run_tutorial():
-    """Execute ``tutorial.py`` if its output is missing or stale."""
-    script = HERE / "tutorial.py"
-    out = HERE / "_generated" / "tutorial_output.txt"
+def _stale(output, script):
+    """Whether ``output`` is missing or older than ``script`` or the package."""
     sources = [script, *sorted((ROOT / "src" / "mtcontrol").rglob("*.py"))]
-    if out.exists() and out.stat().st_mtime >= max(p.stat().st_mtime for p in sources):
-        return
+    return not output.exists() or output.stat().st_mtime < max(p.stat().st_mtime
+                                                                 for p in sources)
+
+
+def _run(argv):
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep
                + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
-    subprocess.run([sys.executable, str(script)], check=True, env=env, cwd=ROOT)
+    done = subprocess.run([sys.executable, *argv], env=env, cwd=ROOT, capture_output=True,
+                          text=True)
+    if done.returncode:
+        raise RuntimeError(f"{' '.join(argv)} failed:\n{done.stderr}")
+    return done.stdout
+
+
+def run_scripts():
+    """Execute ``tutorial.py`` and ``own_plants.py`` if their output is missing or stale
+    (each writes its own output under ``_generated/``)."""
+    for script, output in (("tutorial.py", "tutorial_output.txt"),
+                           ("own_plants.py", "own_plants/switching.txt")):
+        if _stale(HERE / "_generated" / output, HERE / script):
+            _run([str(HERE / script)])
+
+
+#: How the gallery runs an example: the script as ``__main__``, then every open
+#: matplotlib figure saved as ``<prefix>_<k>.png``.
+GALLERY_RUNNER = """
+import runpy, sys
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+runpy.run_path(sys.argv[1], run_name="__main__")
+for k, number in enumerate(plt.get_fignums()):
+    plt.figure(number).savefig(f"{sys.argv[2]}_{k}.png", dpi=100)
+"""
+
+
+def build_gallery():
+    """``examples/index.rst``: per script of ``examples/`` its docstring (title and
+    description), its figures, its output and its code (run when stale)."""
+    out = HERE / "_generated" / "examples"
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["Examples", "========", "",
+             "Short scripts, each executed by every documentation build that finds its",
+             "output older than the script or the package: what each page shows is",
+             "what the code printed and drew.  Copy one and change it.", "",
+             ".. contents::", "   :local:", ""]
+    for script in sorted((HERE / "examples").glob("*.py")):
+        name, text = script.stem, out / f"{script.stem}.txt"
+        if _stale(text, script):
+            for old in out.glob(f"{name}_*.png"):
+                old.unlink()
+            text.write_text(_run(["-c", GALLERY_RUNNER, str(script), str(out / name)]))
+        tree = ast.parse(script.read_text())
+        title, _, body = ast.get_docstring(tree).partition("\n")
+        code_start = tree.body[0].end_lineno + 2
+        lines += [title.strip().rstrip("."), "-" * len(title.strip().rstrip(".")), "",
+                  body.strip(), ""]
+        lines += [line for png in sorted(out.glob(f"{name}_*.png"))
+                  for line in (f".. image:: ../_generated/examples/{png.name}",
+                               f"   :alt: the figure of {script.name}", "")]
+        lines += [f"What ``{script.name}`` prints:", "",
+                  f".. literalinclude:: ../_generated/examples/{name}.txt",
+                  "   :language: text", "",
+                  f"The script (``docs/examples/{script.name}``):", "",
+                  f".. literalinclude:: {script.name}", "   :language: python",
+                  f"   :lines: {code_start}-", ""]
+    page = HERE / "examples" / "index.rst"
+    text = "\n".join(lines)
+    if not page.exists() or page.read_text() != text:
+        page.write_text(text)
 
 
 write_api_page()
-run_tutorial()
+run_scripts()
+build_gallery()

@@ -76,7 +76,7 @@ READINGS = ("printed", "transposed", "rigorous")
 # ---------------------------------------------------------------------------------------
 
 def parallel_system(targets) -> Target:
-    """The parallel system ``Sigma_ext`` of the paper (eq. 12).
+    """The parallel system ``Sigma_ext`` of the paper (equation 12).
 
     ``A_ext = blkdiag(A_i)``, ``B_ext = [B_1; ...; B_M]`` (the input is shared) and
     ``C_ext = blkdiag(C_i)``: ``p M`` outputs, output block ``i`` is target ``i``'s.

@@ -1,4 +1,4 @@
-"""The paper's random-target experiments (Figs. 3, 4 and 5) as sweeps of :class:`Task`.
+"""The paper's random-target experiments (Figures 3, 4 and 5) as sweeps of :class:`Task`.
 
 Protocols (the paper's Section 5 and Figs. 3-5)
     ``fig3``: 17 sets of ``M = 5`` targets, ``N = 1..8``.
@@ -284,7 +284,7 @@ def box_summary(rows, figure: str) -> list[dict]:
 
 
 def mean_summary(rows) -> list[dict]:
-    """Fig. 5: per ``M``, the mean fitted cost and the mean Theorem 3 bound over the sets.
+    """Figure 5: per ``M``, the mean fitted cost and the mean Theorem 3 bound over the sets.
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""The multi-task H2 objective (paper eq. 5) and its gradient (Theorem 2).
+"""The multi-task H2 objective (paper, equation 5) and its gradient (Theorem 2).
 
 For targets ``Sigma_i^D = (A_i, B_i, C_i)`` and linearizations
 ``Sigma_i^L = (-I + D_i W, B, C)`` the cost is::
@@ -186,7 +186,7 @@ class CostEvaluation:
 
 
 def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
-    """Multi-task cost ``J`` (paper eq. 5), its gradient (Theorem 2) and the task errors.
+    """Multi-task cost ``J`` (paper, equation 5), its gradient (Theorem 2) and the task errors.
 
     Parameters
     ----------
@@ -232,7 +232,7 @@ def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
 
 def cost_and_gradient(W, B, C, D, targets, *, weights=None,
                       return_task_costs=False) -> tuple[float, dict]:
-    """Multi-task cost ``J`` (paper eq. 5) and its gradient (Theorem 2).
+    """Multi-task cost ``J`` (paper, equation 5) and its gradient (Theorem 2).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""The four benchmark plants of the paper's Fig. 2 example and their LQG controllers.
+"""The four benchmark plants of the paper's Figure 2 example and their LQG controllers.
 
 The plants (paper eq. 21, parameters from Astrom & Murray, *Feedback Systems*) are
 second-order single-input single-output systems ``x' = A x + B u``, ``y = C x``:
@@ -59,7 +59,7 @@ def _ss(A, B, C, name):
 
 
 def benchmark_plants(parameters=None) -> dict:
-    """The four plants of the Fig. 2 example (misprints fixed, see the module docstring).
+    """The four plants of the Figure 2 example (misprints fixed, see the module docstring).
 
     Parameters
     ----------
