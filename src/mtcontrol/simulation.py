@@ -386,7 +386,7 @@ class SwitchingRun(control.TimeResponseData):
                          input_labels=_labels("u", u.shape[0]),
                          state_labels=_labels("plant_x", nplant) + _labels("neural_x", N),
                          title=f"Task switching, mechanism {mechanism!r}",
-                         sysname="switching_run")
+                         sysname=f"network ({mechanism})")
         self.nplant = int(nplant)
         self.segment = np.asarray(segment)
         self.switch_times = np.asarray(switch_times, dtype=float)
