@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from mtcontrol import fit
 from mtcontrol.activation import logit
-from mtcontrol.closed_loop_fit import _stabilize, fit_closed_loop
+from mtcontrol.closed_loop_fit import fit_closed_loop, stabilize
 from mtcontrol.closed_loop_objective import ClosedLoopObjective
 from mtcontrol.controller import NeuralController
 from mtcontrol.loops import feedback_loop, loop_errors, loops, neural_loop
@@ -343,7 +343,7 @@ def test_continuation_brings_an_unstable_start_into_the_stable_set():
     obj = ClosedLoopObjective(targets, plants, 2, weights="relative")
     x = stabilizing_theta(obj)
     assert obj.abscissae(x)[0, 1] > 1.0
-    theta, used = _stabilize(obj, x, stage_iter=30, max_stages=12, callback=None)
+    theta, used = stabilize(obj, x, stage_iter=30, max_stages=12, callback=None)
     assert theta is not None and used > 0 and obj.abscissae(theta).max() < 0
     # The start is kept beside the open-loop stage's (one of them here).
     W, B, C, z = obj.unpack(x)

@@ -15,11 +15,11 @@ The search (measured in ``benchmarks/closed_loop_quality.py``):
    :func:`~mtcontrol.starts.multistart_starts`), every run's end point kept, and the
    user's ``init``;
 2. each start brought into the stable set by a continuation in the stability shift
-   (:func:`_stabilize`);
+   (:func:`stabilize`);
 3. the stabilized starts refined together by the batched trust region with successive
    halving (:func:`~mtcontrol.optimize.batch_trust_region`);
 4. the best few polished while the conditioning weight is relaxed to the requested
-   ``gain_penalty`` (:func:`_polish`, :func:`penalty_schedule`);
+   ``gain_penalty`` (:func:`polish`, :func:`penalty_schedule`);
 5. their loop errors recomputed on the accurate path (:func:`mtcontrol.h2.h2_error`),
    and the best verified one kept.
 
@@ -28,6 +28,11 @@ Every stage holds the network in its balanced gauge, and stages 1-3 bound its si
 huge fast neurons, where each start ends in a different basin; measured on the Fig. 2
 plants, the loop errors and their spread over seeds fall by an order of magnitude, and
 the network is 50 times smaller (``benchmarks/RESULTS.md``).
+
+The stages (:func:`stabilize`, :func:`refine`, :func:`polish`, :func:`verified_choice`)
+take any objective with the closed-loop objective's methods (``evaluate``,
+``normalize``, ``abscissae``, ``with_shift``, ``with_gain_penalty``, ``accurate_cost``,
+``arrow``); :func:`mtcontrol.fit_family` runs them on a scheduled one.
 """
 
 from __future__ import annotations
@@ -51,7 +56,8 @@ from .optimize import batch_bfgs, batch_trust_region, halving_schedule
 from .results import STATUS_MESSAGES, FitResult
 from .starts import closed_loop_budget, initial_point, multistart_starts, run_multistart
 
-__all__ = ["fit_closed_loop", "closed_loop_info"]
+__all__ = ["fit_closed_loop", "closed_loop_info", "stabilize", "refine", "polish",
+           "verified_choice", "penalty_schedule", "VERIFIED"]
 
 #: How many refined runs are polished and have their cost recomputed on the accurate
 #: path before one is chosen (the fast path's ranking is trusted beyond that).
@@ -66,7 +72,7 @@ POLISH_FLOOR = 1e-2
 POLISH_ITER = 300
 
 
-def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, callback):
+def stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, callback):
     """Continuation in the stability shift from a point whose loops may be unstable.
 
     With ``alpha`` the largest pole real part of the neural loops, the objective shifted
@@ -108,7 +114,7 @@ def _stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages,
     return None, used
 
 
-def _refine(objective, X, maxiter, callback):
+def refine(objective, X, maxiter, callback):
     """The stabilized starts ``X`` refined together: the trust region with relative
     steps and successive halving, the gauge held at every model refresh."""
     schedule = halving_schedule(len(X), maxiter)
@@ -129,23 +135,23 @@ def penalty_schedule(search, final):
     return weights + [final]
 
 
-def _polish(objective, X, schedule, maxiter, callback):
+def polish(objective, X, schedule, maxiter, callback, stage_iter=POLISH_ITER):
     """The candidates ``X`` refined stage by stage with the conditioning weight relaxed
-    along ``schedule`` (:data:`POLISH_ITER` iterations a stage, ``maxiter`` the last):
+    along ``schedule`` (``stage_iter`` iterations a stage, ``maxiter`` the last):
     the search's weight finds a well-conditioned basin, relaxing it fits the loops
     better within that basin (measured: the demo's loop errors fall fourfold while
     ``||W||`` grows by half)."""
     for k, weight in enumerate(schedule):
         stage = objective.with_gain_penalty(weight)
         last = k == len(schedule) - 1
-        run = batch_trust_region(stage, X, maxiter=maxiter if last else POLISH_ITER,
+        run = batch_trust_region(stage, X, maxiter=maxiter if last else stage_iter,
                                  hessian_every=50, scaled=True, arrow=stage.arrow,
                                  normalize=stage.normalize, callback=callback)
         X = run.x
     return run
 
 
-def _verified_choice(objective, X, slack):
+def verified_choice(objective, X, slack):
     """The candidate to keep: the one whose weighted loop errors, recomputed on the
     accurate path, are lowest (with ``slack``, see :func:`_select_dynamic_range`).
 
@@ -279,7 +285,7 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
             starts = np.vstack([starts, np.vstack(extra)])
         stabilized, used = [], 0
         for theta in starts:
-            th, nit = _stabilize(objective, theta, stage_iter=stage_iter,
+            th, nit = stabilize(objective, theta, stage_iter=stage_iter,
                                  max_stages=max_stages, callback=callback)
             used += nit
             if th is not None:
@@ -288,17 +294,17 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
                      "continuation_iterations": used})
         best = None
         if stabilized:
-            run, info["schedule"] = _refine(objective, np.vstack(stabilized), maxiter,
+            run, info["schedule"] = refine(objective, np.vstack(stabilized), maxiter,
                                             callback)
             info["restart_costs"] = run.cost.tolist()
             finite = np.flatnonzero(np.isfinite(run.cost))
             candidates = finite[np.argsort(run.cost[finite], kind="stable")][:VERIFIED]
             if schedule and candidates.size:
-                run = _polish(objective, run.x[candidates], schedule, maxiter, callback)
+                run = polish(objective, run.x[candidates], schedule, maxiter, callback)
             elif candidates.size:
                 run = replace(run, x=run.x[candidates], cost=run.cost[candidates],
                               nit=run.nit[candidates], converged=run.converged[candidates])
-            best, verified, selection = _verified_choice(final, run.x, dynamic_range_slack)
+            best, verified, selection = verified_choice(final, run.x, dynamic_range_slack)
             info["verified_costs"] = list(verified.values())
             if selection is not None:
                 info["selection"] = selection
