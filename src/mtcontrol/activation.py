@@ -12,7 +12,7 @@ import numpy as np
 from scipy.special import expit
 from scipy.special import logit as _logit
 
-__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse"]
+__all__ = ["softplus", "sigmoid", "logit", "softplus_inverse", "softplus_increment"]
 
 
 def softplus(s) -> np.ndarray:
@@ -78,3 +78,30 @@ def softplus_inverse(y) -> np.ndarray:
     """
     y = np.asarray(y, dtype=float)
     return y + np.log(-np.expm1(-y))
+
+
+def softplus_increment(z, s, sigmoid_z=None, softplus_z=None) -> np.ndarray:
+    """``phi(z + s) - phi(z)`` without cancellation for small ``s``:
+    ``log1p(sigmoid(z) expm1(s))`` where ``|s| <= 1``, the plain difference elsewhere.
+
+    Parameters
+    ----------
+    z : array_like
+        Pre-activations.
+    s : array_like
+        Increments, broadcasting with ``z``.
+    sigmoid_z, softplus_z : array_like, optional
+        ``sigmoid(z)`` and ``softplus(z)``, if known (an integrator calls this with one
+        ``z`` many times).
+
+    Returns
+    -------
+    ndarray
+    """
+    z, s = np.asarray(z, dtype=float), np.asarray(s, dtype=float)
+    sig_z = sigmoid(z) if sigmoid_z is None else sigmoid_z
+    phi_z = softplus(z) if softplus_z is None else softplus_z
+    small = np.abs(s) <= 1.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        accurate = np.log1p(sig_z * np.expm1(np.where(small, s, 0.0)))
+    return np.where(small, accurate, softplus(z + s) - phi_z)

@@ -21,7 +21,7 @@ import scipy.linalg
 from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
 from ._deprecation import forward
 from ._validation import check_index, check_positive_float, check_positive_int, check_times
-from .activation import sigmoid, softplus
+from .activation import sigmoid, softplus, softplus_increment
 from .controller import NeuralController
 from .exceptions import InvalidInputError
 from .loops import as_controller, as_plants, loop_matrices, neural_loop
@@ -130,7 +130,7 @@ def _integrate(P: Plant, neural: NeuralController, z, s0, t_span, t_eval, *, rto
     def rhs(t, s):
         xp, dx = s[:n_p], s[n_p:]
         return np.concatenate([A_p @ xp + B_p @ (Cn @ dx),
-                               -dx + _softplus_increment(z, W @ dx, sig_z, phi_z)
+                               -dx + softplus_increment(z, W @ dx, sig_z, phi_z)
                                + left @ xp])
 
     def jac(t, s):
@@ -145,15 +145,6 @@ def _integrate(P: Plant, neural: NeuralController, z, s0, t_span, t_eval, *, rto
     if sol.status == -1:
         raise RuntimeError(f"nonlinear loop integration failed: {sol.message}")
     return sol
-
-
-def _softplus_increment(z, s, sig_z, phi_z):
-    """``Phi(z + s) - Phi(z)`` without cancellation for small ``s``:
-    ``log1p(sigmoid(z) expm1(s))``; the plain difference where ``|s| > 1``."""
-    small = np.abs(s) <= 1.0
-    with np.errstate(over="ignore", invalid="ignore"):
-        accurate = np.log1p(sig_z * np.expm1(np.where(small, s, 0.0)))
-    return np.where(small, accurate, softplus(z + s) - phi_z)
 
 
 def _state_peaks(A, x0, t_span):

@@ -56,7 +56,7 @@ import scipy.linalg
 
 from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL
 from ._validation import check_choice, check_index, check_positive_float, check_positive_int
-from .activation import sigmoid, softplus
+from .activation import sigmoid, softplus, softplus_increment
 from .controller import NeuralController
 from .exceptions import InvalidInputError, UnsafeSwitchWarning
 from .h2 import balancing_exponents, scale_realization
@@ -64,7 +64,6 @@ from .loops import as_plants, loop_matrices, neural_loop
 from .lti import spectral_abscissa
 from .simulation import (
     SwitchingRun,
-    _softplus_increment,
     check_segments,
     linear_switching,
     pre_activation_peak,
@@ -192,7 +191,7 @@ def _simulate_ramp(result, plants, tasks, edges, impulse, input, points, blowup,
             zb = W @ xb + d
             phi = softplus(zb)
             return np.concatenate([A_p @ xp + B_p @ (Cn @ ee), -xb + phi,
-                                   -ee + _softplus_increment(zb, W @ ee, sigmoid(zb), phi)
+                                   -ee + softplus_increment(zb, W @ ee, sigmoid(zb), phi)
                                    + Bn @ (C_p @ xp)])
 
         def jac(t, s, k=k, A_p=A_p, B_p=B_p, C_p=C_p):
