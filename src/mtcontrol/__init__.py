@@ -7,7 +7,8 @@ Neural Architectures for Multi-Task Control", arXiv 2501.19059).
 
 The names below are the public interface; each lives in a module of one idea
 (:mod:`mtcontrol.controller`, :mod:`mtcontrol.targets`, :mod:`mtcontrol.objective`,
-:mod:`mtcontrol.fitting`, :mod:`mtcontrol.closed_loop_fit`, :mod:`mtcontrol.adaptation`,
+:mod:`mtcontrol.fitting`, :mod:`mtcontrol.closed_loop_fit`, :mod:`mtcontrol.family`,
+:mod:`mtcontrol.adaptation`,
 :mod:`mtcontrol.results`, :mod:`mtcontrol.bounds`, :mod:`mtcontrol.plants`,
 :mod:`mtcontrol.loops`, :mod:`mtcontrol.simulation`, :mod:`mtcontrol.demo`, ...).
 """
@@ -34,6 +35,10 @@ from .exceptions import (
     NotHurwitzError,
     UnsafeSwitchWarning,
 )
+from .family import fit_family
+from .family_report import family_report
+from .family_result import FamilyMember, FamilyResult
+from .family_simulation import FamilyRun, simulate_family
 from .fitting import fit
 from .io import load_targets, save_targets
 from .loops import feedback_loop, loop_errors, loops, neural_loop
@@ -67,6 +72,9 @@ __all__ = [
     "cost_and_gradient", "evaluate_cost", "CostEvaluation", "task_costs",
     # fitting and its results
     "fit", "fit_closed_loop", "adapt", "FitResult", "AdaptResult",
+    # one network for a plant family
+    "fit_family", "FamilyResult", "FamilyMember", "family_report", "simulate_family",
+    "FamilyRun",
     # bounds (Theorems 3-5)
     "upper_bound", "trivial_bound", "impulse_lower_bound", "impulse_peak_error",
     "scalar_l1_lower_bound", "l1_error",

@@ -19,10 +19,11 @@ from ._serialize import as_float
 from .activation import sigmoid
 from .exceptions import InvalidInputError, NotHurwitzError
 from .objective import evaluate_cost
-from .targets import as_target, as_targets, h2_norm_squared
+from .targets import as_plant, as_target, as_targets, h2_norm_squared
 
 __all__ = ["fit_fields", "check_fit_result", "adapt_fields", "check_adapt_result",
-           "COST_RTOL", "COST_ERROR_FACTOR", "STATUS_MESSAGES"]
+           "family_fields", "costs_close", "COST_RTOL", "COST_ERROR_FACTOR",
+           "STATUS_MESSAGES"]
 
 #: ``status`` codes of the results (:mod:`mtcontrol.results`).
 STATUS_MESSAGES = {
@@ -305,3 +306,102 @@ def check_adapt_result(result) -> None:
     error = max(float(ev.cost), 0.0)
     if not _close(result.h2_error, error, float(ev.task_accuracy[0])):
         raise _mismatch("'h2_error'", result.h2_error, error, "the H2 error")
+
+
+def _systems(data, name, count, reader):
+    raw = _get(data, name)
+    if not isinstance(raw, list) or len(raw) != count or not all(
+            isinstance(t, dict) for t in raw):
+        raise InvalidInputError(f"field {name!r} must be a list of {count} {{A, B, C}} objects")
+    try:
+        return [reader(t, f"field {name!r}[{i}]") for i, t in enumerate(raw)]
+    except InvalidInputError as exc:
+        raise InvalidInputError(str(exc)) from None
+
+
+def _parameters(data, name, count=None):
+    values = _matrix(data, name, None if count is None else (count,), ndim=1)
+    if np.any(np.diff(values) <= 0):
+        raise InvalidInputError(f"field {name!r} must be strictly increasing")
+    return values
+
+
+def family_fields(data) -> dict:
+    """The fields of a ``mtcontrol.FamilyResult`` file (:mod:`mtcontrol.family`), every
+    one checked for presence, type and shape (see :func:`fit_fields`).
+
+    Parameters
+    ----------
+    data : dict
+        The parsed JSON (header already checked).
+
+    Returns
+    -------
+    dict
+        ``W``, ``B``, ``C``, ``schedule`` (``kind``, ``lo``, ``hi``), ``coefficients``,
+        ``z_max``, ``thetas``, ``targets``, ``plants``, ``weights``, ``loop_errors``,
+        ``collocation``, ``collocation_plants`` and the scalar fields.
+    """
+    W, B, C = _controller_fields(data)
+    N, m, p = W.shape[0], B.shape[1], C.shape[0]
+    schedule = _get(data, "schedule")
+    if not isinstance(schedule, dict):
+        raise InvalidInputError("field 'schedule' must be an object {kind, lo, hi}")
+    schedule = {"kind": _str(schedule, "kind"), "lo": _number(schedule, "lo"),
+                "hi": _number(schedule, "hi")}
+    thetas = _parameters(data, "thetas")
+    M = thetas.size
+    targets = _systems(data, "targets", M, as_target)
+    plants = _systems(data, "plants", M, as_plant)
+    for i, (t, P) in enumerate(zip(targets, plants)):
+        if (t.m, t.p) != (m, p) or P.C.shape[0] != m or P.B.shape[1] != p:
+            raise InvalidInputError(f"fields 'targets'[{i}], 'plants'[{i}] do not fit a "
+                                    f"controller with {m} inputs and {p} outputs")
+    z_max = _z_max(data)
+    coefficients = _matrix(data, "coefficients")
+    if coefficients.shape[1] != N:
+        raise InvalidInputError(f"field 'coefficients' has {coefficients.shape[1]} columns "
+                                f"but W is {N}x{N}")
+    weights = _matrix(data, "weights", (M,), ndim=1)
+    if np.any(weights <= 0):
+        raise InvalidInputError("field 'weights' must be positive")
+    loop_errors = _matrix(data, "loop_errors", (M,), ndim=1, allow_nan=True)
+    if np.any(np.isnan(loop_errors)) or np.any(loop_errors < 0):
+        raise InvalidInputError("field 'loop_errors' must hold numbers >= 0 (or \"inf\")")
+    collocation = np.array([], dtype=float)
+    if _get(data, "collocation") != []:
+        collocation = _parameters(data, "collocation")
+    collocation_plants = _systems(data, "collocation_plants", collocation.size, as_plant)
+    seed = data.get("seed")
+    if seed is not None:
+        seed = _int(data, "seed")
+    history = data.get("history", [])
+    if not isinstance(history, list):
+        raise InvalidInputError("field 'history' must be a list of numbers")
+    info = data.get("info", {})
+    if not isinstance(info, dict):
+        raise InvalidInputError("field 'info' must be an object")
+    return dict(
+        W=W, B=B, C=C, schedule=schedule, coefficients=coefficients, z_max=z_max,
+        thetas=thetas, targets=targets, plants=plants, weights=weights,
+        loop_errors=loop_errors, collocation=collocation,
+        collocation_plants=collocation_plants, seed=seed, success=_bool(data, "success"),
+        status=_status(data), message=_str(data, "message"), nit=_int(data, "nit"),
+        seconds=_number(data, "seconds", minimum=0),
+        history=[as_float(h, "field 'history'") for h in history], info=dict(info))
+
+
+def costs_close(stored, computed, accuracy) -> bool:
+    """Whether a stored cost matches its recomputation: within :data:`COST_RTOL` of it
+    plus :data:`COST_ERROR_FACTOR` times the recomputation's error estimate ``accuracy``.
+
+    Parameters
+    ----------
+    stored, computed, accuracy : float
+        The stored value, the recomputed one and its error estimate.
+
+    Returns
+    -------
+    bool
+    """
+    return _close(stored, computed, accuracy)
