@@ -80,25 +80,27 @@ def softplus_inverse(y) -> np.ndarray:
     return y + np.log(-np.expm1(-y))
 
 
-def softplus_increment(z, s, sig_z=None, phi_z=None):
-    """``Phi(z + s) - Phi(z)`` without cancellation for small ``s``:
-    ``log1p(sigmoid(z) expm1(s))``; the plain difference where ``|s| > 1``.
+def softplus_increment(z, s, sigmoid_z=None, softplus_z=None) -> np.ndarray:
+    """``phi(z + s) - phi(z)`` without cancellation for small ``s``:
+    ``log1p(sigmoid(z) expm1(s))`` where ``|s| <= 1``, the plain difference elsewhere.
 
     Parameters
     ----------
     z : array_like
-        The point.
+        Pre-activations.
     s : array_like
-        The increment.
-    sig_z, phi_z : array_like, optional
-        ``sigmoid(z)`` and ``softplus(z)``, when already known.
+        Increments, broadcasting with ``z``.
+    sigmoid_z, softplus_z : array_like, optional
+        ``sigmoid(z)`` and ``softplus(z)``, if known (an integrator calls this with one
+        ``z`` many times).
 
     Returns
     -------
     ndarray
     """
-    sig_z = sigmoid(z) if sig_z is None else sig_z
-    phi_z = softplus(z) if phi_z is None else phi_z
+    z, s = np.asarray(z, dtype=float), np.asarray(s, dtype=float)
+    sig_z = sigmoid(z) if sigmoid_z is None else sigmoid_z
+    phi_z = softplus(z) if softplus_z is None else softplus_z
     small = np.abs(s) <= 1.0
     with np.errstate(over="ignore", invalid="ignore"):
         accurate = np.log1p(sig_z * np.expm1(np.where(small, s, 0.0)))
