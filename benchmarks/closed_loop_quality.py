@@ -211,16 +211,22 @@ def main(argv=None):
                          "5 otherwise)")
     ap.add_argument("--baseline-commit", default="6d36c27",
                     help="the commit whose closed-loop fit is the baseline (mtcontrol 0.2.0)")
+    ap.add_argument("--orders", default=None,
+                    help="comma-separated controller orders to run (default: every order "
+                         "of each problem)")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--no-long", action="store_true", help="skip the long searches")
     ap.add_argument("--json", default=None, help="write every row to this file")
     args = ap.parse_args(argv)
+    warnings.simplefilter("ignore", mtcontrol.ConvergenceWarning)   # judged below instead
     todo = problems()
     records = []
     with tempfile.TemporaryDirectory() as tmp:
         src = None if args.no_baseline else extract_baseline(args.baseline_commit, tmp)
         for name in args.problems.split(","):
             P, K, orders, z_max = todo[name]
+            if args.orders:
+                orders = [N for N in orders if str(N) in args.orders.split(",")]
             for N in orders:
                 seeds = args.seeds or (10 if (name, N) == ("demo", 3) else 5)
                 new, base = [], []

@@ -205,7 +205,7 @@ def draw(rows, path):
     from matplotlib.figure import Figure
 
     from mtcontrol.plots import BLUE, RED
-    fig = Figure(figsize=(10.0, 3.2), layout="constrained")
+    fig = Figure(figsize=(10.0, 3.5), layout="constrained")
     axes = fig.subplots(1, len(rows))
     styles = {"network": dict(color=BLUE, lw=1.5, label="scheduled network (N = 3)"),
               "interpolated": dict(color=RED, lw=1.2, label="LQG interpolation"),
@@ -223,7 +223,9 @@ def draw(rows, path):
         ax.set_title(name.replace("_", " "), fontsize=10)
         ax.grid(True, which="major", lw=0.3)
     np.atleast_1d(axes)[0].set_ylabel("squared relative loop error")
-    np.atleast_1d(axes)[0].legend(fontsize=7, loc="lower left")
+    handles, labels = np.atleast_1d(axes)[0].get_legend_handles_labels()
+    fig.legend(handles[::-1], labels[::-1], loc="outside upper center", ncol=3, fontsize=8,
+               frameon=False)
     fig.savefig(path, dpi=150)
 
 

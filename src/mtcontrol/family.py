@@ -16,7 +16,7 @@ closed-loop fit's (:mod:`mtcontrol.closed_loop_fit`) on the scheduled objective:
    (:func:`~mtcontrol.closed_loop_fit.stabilize`);
 3. the stabilized starts refined together by the batched trust region with successive
    halving, the network held in its balanced gauge;
-4. the best :data:`~mtcontrol.closed_loop_fit.VERIFIED` polished while the conditioning
+4. the best :data:`FAMILY_VERIFIED` polished while the conditioning
    weight is relaxed to ``gain_penalty``;
 5. their loop errors recomputed on the accurate path (:func:`mtcontrol.h2.h2_error`),
    each candidate's loops checked for stability on a grid :data:`CHECK_POINTS` times
@@ -46,7 +46,7 @@ from ._defaults import Z_MAX
 from ._progress import progress_callback
 from ._validation import check_gain_penalty, check_positive_int, check_seed, check_z_max
 from .activation import sigmoid
-from .closed_loop_fit import VERIFIED, penalty_schedule, polish, refine, stabilize
+from .closed_loop_fit import penalty_schedule, polish, refine, stabilize
 from .closed_loop_objective import ClosedLoopObjective
 from .controller import NeuralController
 from .exceptions import InvalidInputError
@@ -62,7 +62,7 @@ from .targets import Target, as_plant, to_statespace
 
 __all__ = ["fit_family", "family_members", "interpolated_design", "loop_comparison",
            "SEARCH_GAIN_PENALTY", "COLLOCATION_POINTS", "CHECK_POINTS", "FAMILY_BUDGET",
-           "POLISH_STAGE_ITER", "DEPARTURE_GUARD"]
+           "POLISH_STAGE_ITER", "DEPARTURE_GUARD", "FAMILY_VERIFIED"]
 
 #: The conditioning weight the family search runs with (the closed-loop fit's is
 #: :data:`mtcontrol._defaults.SEARCH_GAIN_PENALTY`, 1e-5).  Measured on the three
@@ -82,6 +82,12 @@ CHECK_POINTS = 16
 #: schedule has fewer parameters than a closed-loop fit of the same members, so twice
 #: the closed-loop fit's starts fit in about its time (``benchmarks/RESULTS.md``).
 FAMILY_BUDGET = (32, 400, 300)
+
+#: How many refined candidates are polished and verified (the closed-loop fit's
+#: :data:`~mtcontrol.closed_loop_fit.VERIFIED` is 4): with the departure guard setting
+#: some aside, four left the mass-spring-damper family's seed 1 at a median loop error
+#: of 9.9e-7, above LQG interpolation's 6.2e-7; eight give 4.5e-7 (``benchmarks/family.py``).
+FAMILY_VERIFIED = 8
 
 #: Trust-region iterations of each intermediate polishing stage (the closed-loop fit
 #: runs :data:`~mtcontrol.closed_loop_fit.POLISH_ITER`): measured on the three families,
@@ -370,7 +376,7 @@ def fit_family(plant_of, thetas, N, *, controller_of=None, schedule="affine",
             run, info["halving"] = refine(objective, np.vstack(stabilized), maxiter, callback)
             info["restart_costs"] = run.cost.tolist()
             finite = np.flatnonzero(np.isfinite(run.cost))
-            candidates = finite[np.argsort(run.cost[finite], kind="stable")][:VERIFIED]
+            candidates = finite[np.argsort(run.cost[finite], kind="stable")][:FAMILY_VERIFIED]
             if polish_weights and candidates.size:
                 run = polish(objective, run.x[candidates], polish_weights, maxiter, callback,
                              stage_iter=POLISH_STAGE_ITER)
