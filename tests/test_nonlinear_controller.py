@@ -212,16 +212,14 @@ def test_switching_bad_input():
         simulate_switching(r, plants(), [0, 2], [1.0], 2.0, impulse=0.0)
     with pytest.raises(InvalidInputError, match="needs impulse"):
         simulate_switching(r, plants(), [0, 1], [1.0], 2.0)
-    with pytest.raises(InvalidInputError, match="unexpected"):
+    with pytest.raises(TypeError):
         simulate_switching(r, plants(), [0, 1], [1.0], 2.0, 3.0, impulse=0.0)
 
 
-def test_the_old_form_still_works_with_a_deprecation_warning():
+def test_the_form_of_0_2_is_refused_with_a_pointer():
     r = small_result()
-    with pytest.warns(DeprecationWarning, match="simulate_switching"):
-        run = simulate_switching(r.controller, r.bias, plants(), [0, 1], [1.0], 2.0,
-                                 impulse=1e-9, points=20, rtol=1e-8)
-    assert run.mechanism == "bias" and run.diverged_at is None
+    with pytest.raises(InvalidInputError, match="simulate_segments"):
+        simulate_switching(r.controller, plants(), [0, 1], [1.0], 2.0, impulse=1e-9)
     with pytest.raises(InvalidInputError, match="impulse"):
         simulate_switching(r, plants(), [0, 1], [1.0], 2.0, impulse=-1.0)
 

@@ -1,6 +1,5 @@
 """Simulation results as ``control.TimeResponseData`` (issue 23, trap 3): named signals,
-``.plot()`` and python-control's habits, the 0.2 array access kept with a
-``DeprecationWarning``."""
+``.plot()`` and python-control's habits."""
 
 import control
 import matplotlib
@@ -27,11 +26,9 @@ def test_nonlinear_impulse_response_is_a_named_time_response():
     np.testing.assert_allclose(resp.outputs, control.impulse_response(lin, T).outputs,
                                rtol=1e-3, atol=1e-6)
     assert resp.plot().axes.shape == (1, 1)
-    # The array of mtcontrol 0.2, deprecated.
-    with pytest.warns(DeprecationWarning, match="array form is deprecated"):
-        np.testing.assert_array_equal(resp[:, 0], resp.y[0])
-    with pytest.warns(DeprecationWarning):
-        assert np.asarray(resp).shape == (101, 1)
+    # The array access of mtcontrol 0.2 is gone: python-control's indexing only.
+    with pytest.raises((TypeError, IndexError, KeyError)):
+        resp[:, 0]  # noqa: B018
 
 
 def test_switching_runs_are_named_time_responses():
@@ -49,8 +46,7 @@ def test_switching_runs_are_named_time_responses():
     assert run.plot().axes.shape == (2, 1)                 # output and command
     frame = run.to_pandas() if _has_pandas() else None
     assert frame is None or list(frame.columns)[:3] == ["time", "u[0]", "y[0]"]
-    with pytest.warns(DeprecationWarning, match="run.desired.y"):
-        np.testing.assert_array_equal(run.y_desired, run.desired.y.T)
+    assert not hasattr(run, "y_desired") and not hasattr(run, "t_desired")
 
 
 def _has_pandas():

@@ -21,8 +21,6 @@ import importlib
 import sys
 import types
 
-from ._deprecation import forward, install_module_alias
-
 __version__ = "0.2.0"
 
 __all__ = [
@@ -53,29 +51,6 @@ __all__ = [
     "MtcontrolError", "InvalidInputError", "NotHurwitzError", "EquilibriumError",
     "ConvergenceWarning", "UnsafeSwitchWarning",
 ]
-
-# mtcontrol 0.1.0 had modules mtcontrol/fit.py and mtcontrol/adapt.py, hidden behind the
-# functions of the same names; `from mtcontrol.fit import X` keeps working one release.
-install_module_alias(f"{__name__}.fit", {
-    "FitResult": "results.FitResult", "TaskViews": "results.TaskViews",
-    "FORMAT_VERSION": "results.FORMAT_VERSION", "fit": "fitting.fit",
-    "METHODS": "fitting.METHODS", "PaperCoordinates": "fitting.PaperCoordinates",
-    "BatchResult": "optimize.BatchResult", "batch_bfgs": "optimize.batch_bfgs",
-    "batch_trust_region": "optimize.batch_trust_region",
-    "batch_gradient_descent": "optimize.batch_gradient_descent",
-    "fd_hessian": "optimize.fd_hessian", "halving_schedule": "optimize.halving_schedule",
-    "HALVING_CUTS": "optimize.HALVING_CUTS", "EARLY_HALVING_CUTS": "optimize.EARLY_HALVING_CUTS",
-    "SinhCoordinates": "optimize.SinhCoordinates", "random_starts": "starts.random_starts",
-    "structured_starts": "starts.structured_starts", "initial_point": "starts.initial_point",
-    "default_budget": "starts.default_budget",
-})
-install_module_alias(f"{__name__}.adapt", {
-    "adapt": "adaptation.adapt", "AdaptResult": "results.AdaptResult",
-    "BiasObjective": "adaptation.BiasObjective",
-})
-
-_MOVED = {"MultiTaskObjective": "multitask_objective.MultiTaskObjective"}
-
 
 #: The module that defines each public name (imported on first use).
 _HOMES = {
@@ -124,8 +99,6 @@ def __getattr__(name):
     if name in __all__:
         _load()
         return globals()[name]
-    if name in _MOVED:
-        return forward(f"mtcontrol.{name}", _MOVED[name])
     raise AttributeError(f"module 'mtcontrol' has no attribute {name!r}")
 
 

@@ -14,7 +14,6 @@ any ``D`` in (0, 1)^N is realized by ``x_eq = Phi(z)``, ``d = z - W Phi(z)`` wit
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import control
@@ -216,7 +215,7 @@ class NeuralController:
                                             + np.max(np.abs(self.W).sum(axis=1)) * xm)
         return tol * (1 + xm) + floor
 
-    def equilibrium(self, d, x0=None, *, tol=1e-12, maxiter=100, full_output=False):
+    def equilibrium(self, d, x0=None, *, tol=1e-12, maxiter=100):
         """Solve ``x_eq = Phi(W x_eq + d)`` (paper, equation 2) for a fixed bias ``d``.
 
         The equilibrium of :meth:`equilibrium_info`, which says how it was found.
@@ -231,9 +230,6 @@ class NeuralController:
             Tolerance (see :meth:`equilibrium_info`).
         maxiter : int
             Newton iterations per attempt.
-        full_output : bool
-            Deprecated: also return an :class:`EquilibriumInfo`; use
-            :meth:`equilibrium_info`.
 
         Returns
         -------
@@ -244,12 +240,7 @@ class NeuralController:
         EquilibriumError
             If no equilibrium is found.
         """
-        info = self.equilibrium_info(d, x0, tol=tol, maxiter=maxiter)
-        if full_output:
-            warnings.warn("equilibrium(..., full_output=True) is deprecated; use "
-                          "equilibrium_info()", DeprecationWarning, stacklevel=2)
-            return info.x, info
-        return info.x
+        return self.equilibrium_info(d, x0, tol=tol, maxiter=maxiter).x
 
     def equilibrium_info(self, d, x0=None, *, tol=1e-12, maxiter=100) -> EquilibriumInfo:
         """Solve ``x_eq = Phi(W x_eq + d)`` (paper, equation 2) and say how.

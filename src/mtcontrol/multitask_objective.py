@@ -275,14 +275,12 @@ class MultiTaskObjective(CoordinateViews):
         return groups, np.array(slow, dtype=int), np.array(conds)
 
     # -- evaluation ------------------------------------------------------------------
-    def evaluate(self, thetas, *, return_task_costs=False):
+    def evaluate(self, thetas):
         """Costs and gradients for a batch of parameter vectors.
 
         Parameters
         ----------
         thetas : (K, P) or (P,) array_like
-        return_task_costs : bool
-            Deprecated: use :meth:`evaluate_tasks`.
 
         Returns
         -------
@@ -292,10 +290,6 @@ class MultiTaskObjective(CoordinateViews):
         grads : (K, P) ndarray
             Gradient with respect to ``theta``; ``nan`` rows where the cost is ``inf``.
         """
-        if return_task_costs:
-            warnings.warn("evaluate(..., return_task_costs=True) is deprecated; use "
-                          "evaluate_tasks()", DeprecationWarning, stacklevel=2)
-            return self.evaluate_tasks(thetas)
         return self.evaluate_tasks(thetas)[:2]
 
     def evaluate_tasks(self, thetas):
@@ -325,19 +319,6 @@ class MultiTaskObjective(CoordinateViews):
         parts = [self._evaluate(thetas[i:i + rows])
                  for i in range(0, len(thetas), rows)]
         return tuple(np.concatenate(a) for a in zip(*parts))
-
-    # Names of mtcontrol 0.1.0, kept for one release.
-    def pre_activation(self, zeta):
-        """Deprecated alias of :meth:`z_from_zeta`."""
-        warnings.warn("MultiTaskObjective.pre_activation is deprecated; use z_from_zeta",
-                      DeprecationWarning, stacklevel=2)
-        return self.z_from_zeta(zeta)
-
-    def zeta_for(self, z):
-        """Deprecated alias of :meth:`zeta_from_z`."""
-        warnings.warn("MultiTaskObjective.zeta_for is deprecated; use zeta_from_z",
-                      DeprecationWarning, stacklevel=2)
-        return self.zeta_from_z(z)
 
     def _evaluate(self, thetas):
         """:meth:`evaluate_tasks` for a (K, P) batch."""

@@ -33,7 +33,6 @@ cost is.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -230,8 +229,7 @@ def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
                           accuracy)
 
 
-def cost_and_gradient(W, B, C, D, targets, *, weights=None,
-                      return_task_costs=False) -> tuple[float, dict]:
+def cost_and_gradient(W, B, C, D, targets, *, weights=None) -> tuple[float, dict]:
     """Multi-task cost ``J`` (paper, equation 5) and its gradient (Theorem 2).
 
     Parameters
@@ -245,8 +243,6 @@ def cost_and_gradient(W, B, C, D, targets, *, weights=None,
         ``M`` targets; see :func:`evaluate_cost`.
     weights : None, "relative" or (M,) array_like
         See :func:`resolve_weights`.  ``None`` is the paper's objective.
-    return_task_costs : bool
-        Deprecated (a third return value): use :func:`evaluate_cost` or :func:`task_costs`.
 
     Returns
     -------
@@ -269,10 +265,6 @@ def cost_and_gradient(W, B, C, D, targets, *, weights=None,
     ['B', 'C', 'D', 'W']
     """
     result = evaluate_cost(W, B, C, D, targets, weights=weights)
-    if return_task_costs:
-        warnings.warn("cost_and_gradient(..., return_task_costs=True) is deprecated; use "
-                      "evaluate_cost()", DeprecationWarning, stacklevel=2)
-        return result.cost, result.gradient, result.task_costs
     return result.cost, result.gradient
 
 

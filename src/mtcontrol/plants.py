@@ -30,8 +30,6 @@ unit measurement noise.  Its input is the plant output and its output the plant 
 
 from __future__ import annotations
 
-import warnings
-
 import control
 import numpy as np
 
@@ -64,8 +62,7 @@ def benchmark_plants(parameters=None) -> dict:
     Parameters
     ----------
     parameters : dict, optional
-        Overrides of :data:`PARAMETERS` (same keys; the key ``"D"`` of mtcontrol 0.1.0
-        is still read as ``"D_b"``, with a ``DeprecationWarning``).
+        Overrides of :data:`PARAMETERS` (same keys).
 
     Returns
     -------
@@ -74,10 +71,6 @@ def benchmark_plants(parameters=None) -> dict:
         ``control.StateSpace`` with two states, ``y = x_1`` (the angle), ``D = 0``.
     """
     p = dict(PARAMETERS)
-    if parameters and "D" in parameters:
-        warnings.warn('plant parameter "D" is deprecated; use "D_b"', DeprecationWarning,
-                      stacklevel=2)
-        parameters = {("D_b" if k == "D" else k): v for k, v in parameters.items()}
     if parameters:
         unknown = sorted(set(parameters) - set(PARAMETERS))
         if unknown:

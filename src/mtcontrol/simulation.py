@@ -12,15 +12,12 @@ instants and the controller changes only its bias.
 
 from __future__ import annotations
 
-import warnings
-
 import control
 import numpy as np
 import scipy.integrate
 import scipy.linalg
 
 from ._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
-from ._deprecation import forward
 from ._validation import (
     check_index,
     check_positive_float,
@@ -257,10 +254,6 @@ class ImpulseResponse(control.TimeResponseData):
     ``response.plot()`` and ``response.to_pandas()`` work as for python-control's
     responses.
 
-    mtcontrol 0.2 returned the ``(len(T), p)`` array of the outputs; indexing with a
-    pair (``response[:, 0]``) and ``numpy.asarray(response)`` still give it, with a
-    ``DeprecationWarning`` (use ``response.y[0]`` or ``response.outputs``).
-
     Parameters
     ----------
     time : (K,) ndarray
@@ -288,16 +281,6 @@ class ImpulseResponse(control.TimeResponseData):
         self.size = float(size)
         self.diverged_at = diverged_at
 
-    def __array__(self, dtype=None, copy=None):
-        warnings.warn("nonlinear_impulse_response returns a control.TimeResponseData since "
-                      "mtcontrol 0.3; its array form is deprecated: use .y (outputs by "
-                      "time) or .outputs", DeprecationWarning, stacklevel=2)
-        return np.asarray(self.y.T, dtype=dtype)
-
-    def __getitem__(self, index):
-        if isinstance(index, tuple):
-            return self.__array__()[index]
-        return super().__getitem__(index)
 
 
 class SwitchingRun(control.TimeResponseData):
@@ -403,19 +386,6 @@ class SwitchingRun(control.TimeResponseData):
         """The network's absolute state, ``(N, K)``."""
         return self.x[self.nplant:]
 
-    @property
-    def y_desired(self):
-        """Deprecated: ``desired.y.T``, the desired run's outputs as ``(K_d, p)``."""
-        warnings.warn("SwitchingRun.y_desired is deprecated: use run.desired.y (outputs by "
-                      "time) or run.desired.outputs", DeprecationWarning, stacklevel=2)
-        return None if self.desired is None else self.desired.y.T
-
-    @property
-    def t_desired(self):
-        """Deprecated: ``desired.t``, the desired run's times."""
-        warnings.warn("SwitchingRun.t_desired is deprecated: use run.desired.t",
-                      DeprecationWarning, stacklevel=2)
-        return None if self.desired is None else self.desired.t
 
 
 def desired_response(t, y) -> control.TimeResponseData:
@@ -600,10 +570,3 @@ def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
         ys.append(out)
     return np.concatenate(ts), np.vstack(ys).T
 
-
-def __getattr__(name):
-    # mtcontrol 0.2.0 called simulate_segments "simulate_switching"; that name now means the
-    # mechanism-aware run of mtcontrol.switching, so the old one forwards with a warning.
-    if name == "simulate_switching":
-        return forward("mtcontrol.simulation.simulate_switching", "simulation.simulate_segments")
-    raise AttributeError(f"module 'mtcontrol.simulation' has no attribute {name!r}")

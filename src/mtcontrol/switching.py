@@ -411,10 +411,10 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
     return out
 
 
-def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impulse=None,
+def simulate_switching(result, plants, tasks, switch_times, t_end, *, impulse=None,
                        controllers=None, mechanism=DEFAULT_MECHANISM, input=0, points=400,
-                       blowup=None, warn=True, ranges=None, ramp=None, sign=None,
-                       **legacy_options) -> SwitchingRun:
+                       blowup=None, warn=True, ranges=None, ramp=None,
+                       sign=None) -> SwitchingRun:
     """A run in which the plant and the task change at given instants.
 
     Segment ``k`` runs task ``tasks[k]`` on ``[switch_times[k-1], switch_times[k])``:
@@ -472,13 +472,6 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
         ``controllers``, None without them), ``diverged_at`` (None if the run did not
         diverge), ``mechanism`` and ``risks``.
 
-    Notes
-    -----
-    The form of mtcontrol 0.2.0, ``simulate_switching(neural, biases, plants, tasks,
-    switch_times, t_end, ...)`` with a :class:`~mtcontrol.NeuralController` first, still
-    works for one release (forwarded to :func:`mtcontrol.simulation.simulate_segments`,
-    the bias-only switch, with a ``DeprecationWarning``).
-
     Examples
     --------
     >>> run = simulate_switching(result, plants, [1, 3, 2], [5.0, 10.0], 15.0,
@@ -488,19 +481,9 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *legacy, impu
     >>> run.plot()                                                  # doctest: +SKIP
     """
     if isinstance(result, NeuralController):
-        warnings.warn("simulate_switching(neural, biases, ...) is deprecated and will be "
-                      "removed in the next release; use simulate_switching(result, ...) or "
-                      "mtcontrol.simulation.simulate_segments", DeprecationWarning,
-                      stacklevel=2)
-        options = {k: v for k, v in (("impulse", impulse), ("controllers", controllers),
-                                     ("input", input), ("points", points),
-                                     ("blowup", blowup)) if v is not None}
-        options.setdefault("impulse", 0.0)
-        return simulate_segments(result, plants, tasks, switch_times, t_end, *legacy,
-                                 **options, **legacy_options)
-    if legacy or legacy_options:
-        extra = list(legacy_options) or [f"{len(legacy)} extra positional argument(s)"]
-        raise InvalidInputError(f"simulate_switching got unexpected {extra[0]!r}")
+        raise InvalidInputError("simulate_switching needs the fit's result (a FitResult), not "
+                                "a NeuralController: the bias-only run of a bare network is "
+                                "mtcontrol.simulation.simulate_segments")
     if impulse is None:
         raise InvalidInputError("simulate_switching needs impulse= (0 for none)")
     mechanism = check_choice("mechanism", mechanism, MECHANISMS)
