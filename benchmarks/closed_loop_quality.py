@@ -49,9 +49,9 @@ import scipy.integrate
 
 import mtcontrol
 from mtcontrol._defaults import Z_MAX
-from mtcontrol.loops import loops
-from mtcontrol.multitask_objective import MultiTaskObjective
-from mtcontrol.starts import closed_loop_budget
+from mtcontrol.fitting.budgets import closed_loop_budget
+from mtcontrol.model.feedback import loops
+from mtcontrol.objective.batched import MultiTaskObjective
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPLEIB = json.loads((ROOT / "benchmarks" / "data" / "compleib.json").read_text())["models"]

@@ -47,8 +47,8 @@ import numpy as np
 import scipy.integrate
 
 import mtcontrol
-from mtcontrol.family_report import METHODS
-from mtcontrol.family_simulation import OFFSETS, parameter_path
+from mtcontrol.family.report import METHODS
+from mtcontrol.family.simulation import OFFSETS, parameter_path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -204,7 +204,7 @@ def print_row(row):
 def draw(rows, path):
     from matplotlib.figure import Figure
 
-    from mtcontrol.plots import BLUE, RED
+    from mtcontrol.paper.plots import BLUE, RED
     fig = Figure(figsize=(10.0, 3.5), layout="constrained")
     axes = fig.subplots(1, len(rows))
     styles = {"network": dict(color=BLUE, lw=1.5, label="scheduled network (N = 3)"),

@@ -1,9 +1,9 @@
 """Fig. 3's protocol with the default fit: 17 sets of M = 5 targets, N = 1..8.
 
 The target sets and fit seeds are those of ``mtcontrol reproduce`` (the ``fig3``
-protocol of :mod:`mtcontrol.experiments`, base seed 0).  For every N it prints the
+protocol of :mod:`mtcontrol.paper.experiments`, base seed 0).  For every N it prints the
 median and quartiles (MATLAB's ``prctile`` convention, as the paper's box plots) of the
-final cost over the sets beside the paper's (``mtcontrol.experiments.PAPER``), and
+final cost over the sets beside the paper's (``mtcontrol.paper.experiments.PAPER``), and
 whether our median is at or below the paper's.  Run::
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/fig3_protocol.py [--sets 17] [--json out.json]
@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from mtcontrol import fit, random_targets
-from mtcontrol.experiments import PAPER, PROTOCOLS, box_stats, fit_seed, set_seed
+from mtcontrol.paper.experiments import PAPER, PROTOCOLS, fit_seed, set_seed
+from mtcontrol.paper.plots import box_stats
 
 
 def main(argv=None):

@@ -40,9 +40,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mtcontrol import fit, random_targets  # noqa: E402
-from mtcontrol.multitask_objective import MultiTaskObjective  # noqa: E402
-from mtcontrol.starts import random_starts  # noqa: E402
-from mtcontrol.targets import as_targets  # noqa: E402
+from mtcontrol.fitting.starts import random_starts  # noqa: E402
+from mtcontrol.model.targets import as_targets  # noqa: E402
+from mtcontrol.objective.batched import MultiTaskObjective  # noqa: E402
 from naive import naive_cost_and_gradient, naive_fit  # noqa: E402
 
 CONFIGS = [(5, 2), (5, 4), (5, 6), (8, 4)]

@@ -20,8 +20,8 @@ pendulum / pendulum with friction / bicycle):
 * ``float64`` and ``float32``: the sampled network holding its absolute state (RK4 at
   ``dt = 1e-3`` s, ``FitResult.discretize``; the plant exact and in float64) against its
   linearized loop, ``max |y - y_lin| / max |y_lin|`` at the impulse whose desired loop
-  peaks at 0.05 rad (``mtcontrol.discrete.loop_deviation``);
-* the significant digits its state needs for 1% (``mtcontrol.discrete.state_digits``).
+  peaks at 0.05 rad (``mtcontrol.nonlinear.sampled.loop_deviation``);
+* the significant digits its state needs for 1% (``mtcontrol.nonlinear.sampled.state_digits``).
 
 Then, for switching by the bias alone (pendulum -> bicycle -> pendulum with friction as
 in the demo): the stability of each desired controller with each plant (the loop that
@@ -42,11 +42,11 @@ import numpy as np
 
 import mtcontrol
 from mtcontrol.activation import sigmoid
-from mtcontrol.discrete import loop_deviation, state_digits
-from mtcontrol.loops import feedback_loop
 from mtcontrol.lti import impulse_response
-from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
-from mtcontrol.switching import tracking
+from mtcontrol.model.feedback import feedback_loop
+from mtcontrol.nonlinear.sampled import loop_deviation, state_digits
+from mtcontrol.nonlinear.switching import tracking
+from mtcontrol.paper.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
 
 DT = 1e-3
 OUTPUT = 0.05

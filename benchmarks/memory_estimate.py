@@ -2,8 +2,8 @@
 
 Each fit runs in a fresh process (``maxiter=2``: the first finite-difference Hessian,
 the largest batch, is formed at the start, and the models are allocated) with the
-default number of starts of ``mtcontrol.starts.default_budget`` where ``R`` is
-``None``; the script prints the estimate of ``mtcontrol._memory.fit_memory_estimate``,
+default number of starts of ``mtcontrol.fitting.budgets.default_budget`` where ``R`` is
+``None``; the script prints the estimate of ``mtcontrol.fitting._memory.fit_memory_estimate``,
 the peak RSS above the RSS after importing mtcontrol, and their ratio.
 
     python benchmarks/memory_estimate.py
@@ -18,8 +18,8 @@ import sys
 CHILD = r"""
 import json, resource, sys
 import mtcontrol
-from mtcontrol._memory import fit_memory_estimate
-from mtcontrol.starts import default_budget
+from mtcontrol.fitting._memory import fit_memory_estimate
+from mtcontrol.fitting.budgets import default_budget
 M, N, R, method = json.loads(sys.argv[1])
 R = R or default_budget(M, N)[0]
 targets = mtcontrol.random_targets(M, 2, seed=0)

@@ -11,7 +11,7 @@ Choices (a naive user's, written reasonably, not deliberately slowly):
   coordinate; BFGS is unconstrained, so ``D`` in (0, 1) needs a map).
 * Starts: ``W`` Gaussian scaled to spectral norm 0.9 (every ``-I + D_i W`` is then
   Hurwitz), ``B``, ``C`` entries ``N(0, 1/N)``, ``z`` entries ``N(0, 1)`` -- the same
-  distribution as :func:`mtcontrol.starts.random_starts`.
+  distribution as :func:`mtcontrol.fitting.starts.random_starts`.
 * Outside the Hurwitz set the cost is ``inf`` with a zero gradient: SciPy's Wolfe line
   searches back off from such a trial, and when they cannot find an acceptable step BFGS
   stops ("precision loss"), as most runs eventually do.

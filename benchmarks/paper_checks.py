@@ -211,7 +211,7 @@ def zero_controller_costs(count_sets, seed_of):
 
 def target_sets():
     """Our Fig. 3 sets against the paper's: the zero controller's cost decides the scale."""
-    from mtcontrol.experiments import PAPER, protocol_tasks
+    from mtcontrol.paper.experiments import PAPER, protocol_tasks
     ours = np.array([sum(h2sq(*mats(t)) for t in task.targets())
                      for task in protocol_tasks("fig3", orders=[1])])
     print(f"  zero controller on our 17 Fig. 3 sets: median {np.median(ours):.3g}; the paper's "
@@ -277,7 +277,7 @@ def main():
           f"{worst_id:.1e} of the trivial bound ({unreliable} ill-conditioned sets skipped)")
 
     print("\nTheorem 3 against the trivial bound (zero controller), Fig. 4/5 sets, N = 4:")
-    from mtcontrol.experiments import protocol_tasks
+    from mtcontrol.paper.experiments import protocol_tasks
     above = rows = 0
     for task in protocol_tasks("fig4"):
         parts = theorem3_parts(task.targets(), task.N)

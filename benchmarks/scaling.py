@@ -6,7 +6,7 @@ Two parts, both on ``random_targets(M, n=2, seed=...)`` (SISO):
     For every (M, N) in ``--Ms`` x ``--Ns`` (default {3, 5, 10, 20, 50} x {2, 4, 8, 16,
     32}), one default ``mtcontrol.fit`` (seed 0, target set seed 1) in a fresh
     subprocess: fit time, final cost, the subproblem solver chosen
-    (``mtcontrol.optimize.choose_solver``), the time of one objective evaluation (cost
+    (``mtcontrol.optimize.models.choose_solver``), the time of one objective evaluation (cost
     and gradient of one parameter vector, best of several) and the subprocess's peak
     resident memory (``ru_maxrss``).  A cell whose fit would take longer than
     ``--cell-seconds`` is stopped and reported as skipped; the cells of larger M at the
@@ -44,10 +44,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mtcontrol import fit, random_targets  # noqa: E402
-from mtcontrol.multitask_objective import MultiTaskObjective  # noqa: E402
-from mtcontrol.optimize import Arrow, choose_solver, halving_schedule  # noqa: E402
-from mtcontrol.starts import default_budget, halving_cuts, random_starts, run_settings  # noqa: E402
-from mtcontrol.targets import as_targets  # noqa: E402
+from mtcontrol.fitting.budgets import default_budget, halving_cuts, run_settings  # noqa: E402
+from mtcontrol.fitting.starts import random_starts
+from mtcontrol.model.targets import as_targets  # noqa: E402
+from mtcontrol.objective.batched import MultiTaskObjective  # noqa: E402
+from mtcontrol.optimize.drivers import halving_schedule
+from mtcontrol.optimize.models import Arrow, choose_solver  # noqa: E402
 from naive import naive_fit  # noqa: E402
 
 MS = (3, 5, 10, 20, 50)

@@ -22,7 +22,8 @@ from functools import partial
 
 import numpy as np
 
-from mtcontrol import bounds, h2, lti, random_targets, upper_bound
+from mtcontrol import h2, lti, random_targets, upper_bound
+from mtcontrol.bounds import upper as bounds
 
 
 def timed(fn, repeat):

@@ -4,7 +4,9 @@
 What the pages show is written here, before the build, so that it never goes stale:
 
 * ``api.rst``: the API reference, one autosummary entry per name in
-  ``mtcontrol.__all__`` (a name added to the package appears without editing any page);
+  ``mtcontrol.__all__`` and one page per public module, found by walking the package
+  (:func:`public_modules`: a name or a module added to the package appears without
+  editing any page);
 * the output of the scripts the pages quote (``_generated/``): ``docs/tutorial.py``
   and ``docs/own_plants.py`` are executed when their output is missing or older than
   the script or the package;
@@ -16,6 +18,7 @@ What the pages show is written here, before the build, so that it never goes sta
 import ast
 import importlib.util
 import os
+import pkgutil
 import subprocess
 import sys
 from pathlib import Path
@@ -45,11 +48,8 @@ if importlib.util.find_spec("sphinx-mathjax-offline") is not None:
     extensions.append("sphinx-mathjax-offline")
 
 autosummary_generate = True
-# A module page documents what the module defines; names it re-exports are documented
-# where they are defined (and at the top level).
-autodoc_default_options = {"members": True, "ignore-module-all": True,
-                           # re-exported by mtcontrol.objective, documented at the top
-                           "exclude-members": "NotHurwitzError"}
+# A module page documents what the module defines (a module re-exports nothing).
+autodoc_default_options = {"members": True, "ignore-module-all": True}
 autodoc_typehints = "none"
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
@@ -63,12 +63,11 @@ html_static_path = []
 html_theme_options = {"description": "One neural controller, many linear tasks",
                       "fixed_sidebar": True, "page_width": "1100px"}
 
-# The submodules documented beside the top-level names (their own __all__).
-MODULES = ["activation", "lti", "h2", "targets", "io", "iosys", "controller", "coordinates",
-           "objective", "multitask_objective", "optimize", "bounds", "l1_bound", "results",
-           "starts",
-           "loops", "closed_loop_objective", "closed_loop_fit", "fitting", "adaptation",
-           "simulation", "plants", "sweep", "experiments", "plots", "demo"]
+def public_modules() -> list:
+    """The package's public modules and folders (no name component starts with an
+    underscore), the folders before their modules, in the order of the import walk."""
+    return [info.name for info in pkgutil.walk_packages(mtcontrol.__path__, "mtcontrol.")
+            if not any(part.startswith("_") for part in info.name.split(".")[1:])]
 
 
 def write_api_page():
@@ -92,14 +91,16 @@ def write_api_page():
         "Modules",
         "-------",
         "",
-        "The package's modules, each one idea; their pages describe the module and list",
-        "what it holds (names not exported at the top level included).",
+        "The package's folders, each a chapter of the user guide, and their modules, each",
+        "one idea (the list is the package's, walked when the documentation is built); their",
+        "pages describe the module and list what it holds, names not exported at the top",
+        "level included.  :doc:`develop` describes the layout.",
         "",
         ".. autosummary::",
         "   :toctree: generated",
         "",
     ]
-    lines += [f"   {m}" for m in MODULES]      # relative to the current module, mtcontrol
+    lines += [f"   {m.removeprefix('mtcontrol.')}" for m in public_modules()]
     text = "\n".join(lines) + "\n"
     page = HERE / "api.rst"
     if not page.exists() or page.read_text() != text:

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from mtcontrol import adapt, fit
-from mtcontrol.adaptation import BiasObjective
-from mtcontrol.cli import main
-from mtcontrol.io import save_targets
-from mtcontrol.objective import cost_and_gradient
-from mtcontrol.optimize import batch_trust_region
-from mtcontrol.results import AdaptResult
-from mtcontrol.targets import h2_norm_squared, random_targets
+from mtcontrol.cli.app import main
+from mtcontrol.fitting.adaptation import BiasObjective
+from mtcontrol.fitting.results import AdaptResult
+from mtcontrol.model.io import save_targets
+from mtcontrol.model.targets import h2_norm_squared, random_targets
+from mtcontrol.objective.reference import cost_and_gradient
+from mtcontrol.optimize.drivers import batch_trust_region
 
 
 @pytest.fixture(scope="module")

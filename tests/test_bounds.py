@@ -12,21 +12,13 @@ from scipy.integrate import quad
 from scipy.optimize import minimize_scalar
 
 from mtcontrol import fit, random_targets
-from mtcontrol.bounds import (
-    RHO_STAR,
-    impulse_lower_bound,
-    impulse_peak_error,
-    l1_error,
-    parallel_system,
-    scalar_l1_lower_bound,
-    trivial_bound,
-    upper_bound,
-)
-from mtcontrol.cli import main
-from mtcontrol.l1_bound import _l1_terms
+from mtcontrol.bounds.impulse import impulse_lower_bound, impulse_peak_error
+from mtcontrol.bounds.l1 import RHO_STAR, _l1_terms, l1_error, scalar_l1_lower_bound
+from mtcontrol.bounds.upper import parallel_system, trivial_bound, upper_bound
+from mtcontrol.cli.app import main
 from mtcontrol.lti import balanced_realization, hinf_norm
-from mtcontrol.objective import cost_and_gradient
-from mtcontrol.targets import as_targets, h2_norm_squared
+from mtcontrol.model.targets import as_targets, h2_norm_squared
+from mtcontrol.objective.reference import cost_and_gradient
 
 seeds = st.integers(0, 10_000)
 few = settings(max_examples=20, deadline=None)

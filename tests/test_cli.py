@@ -4,10 +4,10 @@ import sys
 
 import pytest
 
-from mtcontrol.cli import COMMANDS, main
-from mtcontrol.io import load_targets, save_targets
-from mtcontrol.results import FitResult
-from mtcontrol.targets import random_targets
+from mtcontrol.cli.app import MODULES, main
+from mtcontrol.fitting.results import FitResult
+from mtcontrol.model.io import load_targets, save_targets
+from mtcontrol.model.targets import random_targets
 
 
 def test_fit_command_prints_the_table_and_saves(tmp_path, capsys):
@@ -54,10 +54,10 @@ def test_top_level_help_lists_every_command(capsys):
         main(["--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
-    assert all(name in text for name in COMMANDS)
+    assert all(name in text for name in list(MODULES))
 
 
-@pytest.mark.parametrize("command", COMMANDS)
+@pytest.mark.parametrize("command", list(MODULES))
 def test_every_command_has_a_help_text(command, capsys):
     with pytest.raises(SystemExit) as exc:
         main([command, "--help"])
@@ -71,7 +71,7 @@ def test_every_command_has_a_help_text(command, capsys):
 def test_help_exits_0_in_a_real_process():
     # `python -m mtcontrol` as a user runs it: the entry point, argparse and every
     # subcommand's module import.  The processes run side by side.
-    argvs = [["--help"]] + [[command, "--help"] for command in COMMANDS]
+    argvs = [["--help"]] + [[command, "--help"] for command in list(MODULES)]
     procs = [subprocess.Popen([sys.executable, "-m", "mtcontrol", *argv], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for argv in argvs]
     for argv, proc in zip(argvs, procs):
@@ -86,7 +86,7 @@ def test_the_package_loads_without_fcntl():
     # subprocess imports it, and scipy, control and matplotlib import subprocess.  So
     # this blocks it, as on a platform without it, and imports every entry point.)
     code = ("import sys; sys.modules['fcntl'] = None\n"
-            "import mtcontrol, mtcontrol.cli, mtcontrol.cli.reproduce, mtcontrol.sweep\n"
+            "import mtcontrol, mtcontrol.cli, mtcontrol.cli.reproduce, mtcontrol.sweeps.runner\n"
             "assert sys.modules['fcntl'] is None\n"
             "print('ok')")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -12,11 +12,10 @@ import control
 import numpy as np
 import pytest
 
-from mtcontrol.cli import COMMANDS, main
-from mtcontrol.cli.app import MODULES, build_parser
-from mtcontrol.io import save_targets
-from mtcontrol.results import AdaptResult, FitResult
-from mtcontrol.targets import random_targets
+from mtcontrol.cli.app import MODULES, build_parser, main
+from mtcontrol.fitting.results import AdaptResult, FitResult
+from mtcontrol.model.io import save_targets
+from mtcontrol.model.targets import random_targets
 
 FAST = ["--restarts", "2", "--maxiter", "20", "--no-progress"]
 
@@ -117,10 +116,10 @@ def test_help_shows_each_default_once_and_never_none():
         assert "(default: None)" not in text, (parser.prog, action.dest)
         assert "default: False" not in text, (parser.prog, action.dest)
         assert text.count("default") <= 1, (parser.prog, action.dest, text)
-    assert list(MODULES) == COMMANDS
+    assert list(MODULES) == ["fit", "adapt", "reproduce", "bounds", "demo"]
 
 
-@pytest.mark.parametrize("command", COMMANDS)
+@pytest.mark.parametrize("command", list(MODULES))
 def test_rendered_help_has_no_none_default(command, capsys):
     with pytest.raises(SystemExit):
         main([command, "--help"])

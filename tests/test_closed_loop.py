@@ -9,16 +9,17 @@ from hypothesis import strategies as st
 
 from mtcontrol import fit
 from mtcontrol.activation import logit
-from mtcontrol.closed_loop_fit import fit_closed_loop, stabilize
-from mtcontrol.closed_loop_objective import ClosedLoopObjective
-from mtcontrol.controller import NeuralController
-from mtcontrol.loops import feedback_loop, loop_errors, loops, neural_loop
+from mtcontrol.fitting.closed_loop import fit_closed_loop, stabilize
+from mtcontrol.fitting.results import STATUS_MESSAGES, FitResult
+from mtcontrol.fitting.starts import random_starts
 from mtcontrol.lti import impulse_response, spectral_abscissa
-from mtcontrol.plants import benchmark_controllers, benchmark_plants
-from mtcontrol.results import STATUS_MESSAGES, FitResult
-from mtcontrol.simulation import nonlinear_impulse_response, simulate_segments
-from mtcontrol.starts import random_starts
-from mtcontrol.targets import random_targets
+from mtcontrol.model.controller import NeuralController
+from mtcontrol.model.feedback import feedback_loop, loop_errors, loops, neural_loop
+from mtcontrol.model.targets import random_targets
+from mtcontrol.nonlinear.simulation import nonlinear_impulse_response
+from mtcontrol.nonlinear.switching import simulate_segments
+from mtcontrol.objective.closed_loop import ClosedLoopObjective
+from mtcontrol.paper.plants import benchmark_controllers, benchmark_plants
 
 PLANTS = benchmark_plants()
 CONTROLLERS = benchmark_controllers(PLANTS)

@@ -7,8 +7,8 @@ from scipy.optimize import brentq
 
 from conftest import stable_W
 from mtcontrol.activation import sigmoid, softplus
-from mtcontrol.controller import NeuralController
 from mtcontrol.exceptions import EquilibriumError
+from mtcontrol.model.controller import NeuralController
 
 
 @settings(max_examples=60, deadline=None)

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from mtcontrol.cli import main
+from mtcontrol.cli.app import main
 from mtcontrol.cli.demo import report
-from mtcontrol.closed_loop_fit import fit_closed_loop
-from mtcontrol.demo import FILES, run_demo
-from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
-from mtcontrol.results import FitResult
-from mtcontrol.switching import DEFAULT_MECHANISM
+from mtcontrol.fitting.closed_loop import fit_closed_loop
+from mtcontrol.fitting.results import FitResult
+from mtcontrol.nonlinear.switching import DEFAULT_MECHANISM
+from mtcontrol.paper.demo import FILES, run_demo
+from mtcontrol.paper.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
 
 
 @pytest.fixture(scope="module")

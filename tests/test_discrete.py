@@ -10,18 +10,14 @@ import pytest
 
 from mtcontrol import NeuralController
 from mtcontrol.activation import logit
-from mtcontrol.discrete import (
-    loop_deviation,
-    simulate_discrete,
-    state_digits,
-)
 from mtcontrol.exceptions import InvalidInputError, UnsafeSwitchWarning
-from mtcontrol.loops import feedback_loop, neural_loop
+from mtcontrol.fitting.results import FitResult
 from mtcontrol.lti import impulse_response
-from mtcontrol.plants import benchmark_controllers, benchmark_plants
-from mtcontrol.results import FitResult
-from mtcontrol.switching import BIAS_ONLY, MECHANISMS, simulate_switching, slow_ramp_time
-from mtcontrol.targets import as_target
+from mtcontrol.model.feedback import feedback_loop, neural_loop
+from mtcontrol.model.targets import as_target
+from mtcontrol.nonlinear.sampled import loop_deviation, simulate_discrete, state_digits
+from mtcontrol.nonlinear.switching import BIAS_ONLY, MECHANISMS, simulate_switching, slow_ramp_time
+from mtcontrol.paper.plants import benchmark_controllers, benchmark_plants
 
 PLANTS = benchmark_plants()
 CONTROLLERS = benchmark_controllers(PLANTS)

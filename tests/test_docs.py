@@ -3,6 +3,7 @@ ends, code blocks that fit the page, and the pages the build executes."""
 
 import importlib
 import inspect
+import pkgutil
 import re
 from pathlib import Path
 
@@ -21,10 +22,10 @@ WIDTH = 80
 
 
 def documented_modules():
-    """The modules of the API reference (``docs/conf.py``'s ``MODULES``)."""
-    text = (DOCS / "conf.py").read_text()
-    block = re.search(r"^MODULES = \[(.*?)\]", text, re.S | re.M).group(1)
-    return re.findall(r'"(\w+)"', block)
+    """The modules of the API reference: every public one (``docs/conf.py`` walks the
+    package the same way)."""
+    return [info.name for info in pkgutil.walk_packages(mtcontrol.__path__, "mtcontrol.")
+            if not any(part.startswith("_") for part in info.name.split(".")[1:])]
 
 
 def summarized():
@@ -33,7 +34,7 @@ def summarized():
     the classes' public methods and properties."""
     out = {f"mtcontrol.{n}": getattr(mtcontrol, n) for n in mtcontrol.__all__}
     for m in documented_modules():
-        module = importlib.import_module(f"mtcontrol.{m}")
+        module = importlib.import_module(m)
         out[module.__name__] = module
         for n in getattr(module, "__all__", []):
             obj = getattr(module, n)

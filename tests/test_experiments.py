@@ -7,12 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mtcontrol.cli import main
-from mtcontrol.experiments import (
+from mtcontrol._defaults import DEFAULT_METHOD
+from mtcontrol.cli.app import main
+from mtcontrol.model.targets import random_targets
+from mtcontrol.paper.experiments import (
     FIGURES,
     PAPER,
     PROTOCOLS,
-    box_stats,
     box_summary,
     expand_figures,
     figure_tasks,
@@ -22,8 +23,7 @@ from mtcontrol.experiments import (
     rows_for,
     set_seed,
 )
-from mtcontrol.fitting import DEFAULT_METHOD
-from mtcontrol.targets import random_targets
+from mtcontrol.paper.plots import box_stats
 
 
 def test_the_paper_grids():

@@ -10,16 +10,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import mtcontrol
-from mtcontrol.adaptation import ClosedLoopBiasObjective
-from mtcontrol.closed_loop_fit import stabilize
-from mtcontrol.closed_loop_objective import ClosedLoopObjective
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.family import interpolated_design
-from mtcontrol.family_objective import CollocationLoops, Schedule, ScheduledObjective
+from mtcontrol.family.design import interpolated_design
+from mtcontrol.family.objective import CollocationLoops, Schedule, ScheduledObjective
+from mtcontrol.fitting.adaptation import ClosedLoopBiasObjective
+from mtcontrol.fitting.closed_loop import stabilize
 from mtcontrol.h2 import gramian, h2_error
-from mtcontrol.loops import loop_matrices
-from mtcontrol.multitask_objective import MultiTaskObjective
-from mtcontrol.simulation import nonlinear_impulse_response
+from mtcontrol.model.feedback import loop_matrices
+from mtcontrol.nonlinear.simulation import nonlinear_impulse_response
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.objective.closed_loop import ClosedLoopObjective
 
 THETAS = np.array([0.2, 0.4, 0.6])
 
@@ -269,7 +269,7 @@ def test_a_constant_parameter_gives_the_fixed_task_simulation(family):
     theta, T = 0.45, np.linspace(0.0, 5.0, 101)
     member = family.at(theta)
     reference = nonlinear_impulse_response(pendulum(theta), family.controller, member.bias,
-                                           T, size=1e-7, x_eq=member.x_eq)
+                                           T, size=1e-7, x_eq=member.x_eq).y.T
     for path in (theta, lambda t: theta, (np.array([0.0, 5.0]), np.array([theta, theta]))):
         run = mtcontrol.simulate_family(family, pendulum, path, 5.0, impulse=1e-7, points=101)
         np.testing.assert_allclose(run.y / 1e-7, reference,

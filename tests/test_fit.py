@@ -5,8 +5,8 @@ import pytest
 
 import mtcontrol
 from mtcontrol import fit
-from mtcontrol.results import FitResult
-from mtcontrol.targets import h2_norm_squared, random_targets
+from mtcontrol.fitting.results import FitResult
+from mtcontrol.model.targets import h2_norm_squared, random_targets
 
 
 @pytest.fixture(scope="module")

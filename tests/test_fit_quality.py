@@ -6,27 +6,25 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import mtcontrol.multitask_objective as objective_module
+import mtcontrol.objective.batched as objective_module
 from mtcontrol import fit
-from mtcontrol._subproblems import (
-    cholesky_step,
-    dense_steps,
-    eigen_steps,
-)
 from mtcontrol.activation import sigmoid
-from mtcontrol.bounds import upper_bound
-from mtcontrol.multitask_objective import MultiTaskObjective, terms_consistent
-from mtcontrol.objective import cost_and_gradient, evaluate_cost
-from mtcontrol.optimize import (
+from mtcontrol.bounds.upper import upper_bound
+from mtcontrol.fitting.budgets import default_budget
+from mtcontrol.fitting.starts import random_starts, structured_starts
+from mtcontrol.model.targets import random_targets
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.objective.modal import terms_consistent
+from mtcontrol.objective.reference import cost_and_gradient, evaluate_cost
+from mtcontrol.optimize.drivers import (
     EARLY_HALVING_CUTS,
     HALVING_CUTS,
     SinhCoordinates,
     batch_trust_region,
-    fd_hessian,
     halving_schedule,
 )
-from mtcontrol.starts import default_budget, random_starts, structured_starts
-from mtcontrol.targets import random_targets
+from mtcontrol.optimize.models import fd_hessian
+from mtcontrol.optimize.subproblems import cholesky_step, dense_steps, eigen_steps
 
 
 def mixed_targets(M, seed):

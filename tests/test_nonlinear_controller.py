@@ -18,17 +18,17 @@ from mtcontrol import (
     transition_risks,
 )
 from mtcontrol.activation import logit
-from mtcontrol.closed_loop_fit import fit_closed_loop
-from mtcontrol.controller import NeuralController
 from mtcontrol.exceptions import InvalidInputError
+from mtcontrol.fitting.closed_loop import fit_closed_loop
+from mtcontrol.fitting.results import FitResult
 from mtcontrol.h2 import h2_squared
-from mtcontrol.loops import dynamic_range_estimate, loops
 from mtcontrol.lti import impulse_response
-from mtcontrol.plants import benchmark_controllers, benchmark_plants
-from mtcontrol.results import FitResult
-from mtcontrol.simulation import nonlinear_impulse_response
-from mtcontrol.switching import matched_state_maps
-from mtcontrol.targets import as_target
+from mtcontrol.model.controller import NeuralController
+from mtcontrol.model.feedback import dynamic_range_estimate, loops
+from mtcontrol.model.targets import as_target
+from mtcontrol.nonlinear.simulation import nonlinear_impulse_response
+from mtcontrol.nonlinear.switching import matched_state_maps
+from mtcontrol.paper.plants import benchmark_controllers, benchmark_plants
 
 PLANTS = benchmark_plants()
 CONTROLLERS = benchmark_controllers(PLANTS)

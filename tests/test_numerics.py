@@ -21,10 +21,11 @@ import mpmath_reference
 import mtcontrol
 from mtcontrol import h2 as lti
 from mtcontrol._dd import Accumulator, two_prod, two_sum
-from mtcontrol.closed_loop_objective import ClosedLoopObjective
-from mtcontrol.coordinates import NetworkCoordinates
-from mtcontrol.multitask_objective import FAST_RTOL, MultiTaskObjective
-from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.objective.closed_loop import ClosedLoopObjective
+from mtcontrol.objective.coordinates import NetworkCoordinates
+from mtcontrol.objective.modal import FAST_RTOL
+from mtcontrol.paper.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants
 
 CORPUS = json.loads((Path(__file__).parent / "data" / "h2_corpus.json").read_text())["cases"]
 
@@ -231,7 +232,7 @@ def test_files_that_mtcontrol_fit_writes_load_back(tmp_path):
     # The loader once rejected its own file: a task cost 1.7e8 times smaller than the
     # terms it is the difference of, checked at rtol 1e-6 against a recomputation less
     # accurate than the stored value.
-    from mtcontrol.cli import main
+    from mtcontrol.cli.app import main
     out = tmp_path / "r.json"
     assert main(["fit", "--random", "4", "--order", "3", "--out", str(out),
                  "--no-progress"]) == 0

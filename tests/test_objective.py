@@ -7,9 +7,10 @@ from hypothesis import strategies as st
 from conftest import stable_W
 from mtcontrol.activation import sigmoid
 from mtcontrol.exceptions import NotHurwitzError
-from mtcontrol.multitask_objective import MultiTaskObjective, eig_with_inverse
-from mtcontrol.objective import cost_and_gradient, evaluate_cost, task_costs
-from mtcontrol.targets import random_targets
+from mtcontrol.model.targets import random_targets
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.objective.modal import eig_with_inverse
+from mtcontrol.objective.reference import cost_and_gradient, evaluate_cost, task_costs
 
 
 def mixed_mimo_targets(seed=3):

@@ -14,12 +14,12 @@ import scipy.linalg
 from scipy.optimize import minimize_scalar
 
 from mtcontrol import random_targets, trivial_bound
-from mtcontrol.bounds import RHO_STAR, scalar_l1_lower_bound, upper_bound
-from mtcontrol.experiments import protocol_tasks
-from mtcontrol.l1_bound import _l1_terms
-from mtcontrol.multitask_objective import MultiTaskObjective
-from mtcontrol.starts import structured_starts
-from mtcontrol.targets import as_targets
+from mtcontrol.bounds.l1 import RHO_STAR, _l1_terms, scalar_l1_lower_bound
+from mtcontrol.bounds.upper import upper_bound
+from mtcontrol.fitting.starts import structured_starts
+from mtcontrol.model.targets import as_targets
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.paper.experiments import protocol_tasks
 
 
 def slack(ub):

@@ -4,13 +4,8 @@ import control
 import numpy as np
 import pytest
 
-from mtcontrol.plants import (
-    PARAMETERS,
-    PLANT_NAMES,
-    benchmark_controllers,
-    benchmark_plants,
-    lqg_controller,
-)
+from mtcontrol.model.lqg import lqg_controller
+from mtcontrol.paper.plants import PARAMETERS, PLANT_NAMES, benchmark_controllers, benchmark_plants
 
 # The LQG controller poles, as recorded in the documentation's notes on the paper.
 RECORDED_POLES = {

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_rgb
 
-from mtcontrol.experiments import box_stats
-from mtcontrol.plots import BLUE, RED, box_plot, mean_plot
+from mtcontrol.paper.plots import BLUE, RED, box_plot, box_stats, mean_plot
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -23,9 +23,9 @@ from pathlib import Path
 import pytest
 
 import mtcontrol
-from mtcontrol.cli import main
+from mtcontrol.cli.app import main
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.io import save_targets
+from mtcontrol.model.io import save_targets
 
 SRC = str(Path(mtcontrol.__file__).resolve().parents[1])
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(

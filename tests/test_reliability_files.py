@@ -18,11 +18,12 @@ import pytest
 import mtcontrol
 from mtcontrol import _serialize
 from mtcontrol._serialize import MAX_JSON_BYTES, atomic_write_text, check_output_file
-from mtcontrol.cli import main
+from mtcontrol.cli.app import main
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.io import load_targets, save_targets
-from mtcontrol.plots import box_plot
-from mtcontrol.sweep import Task, read_rows, run_sweep
+from mtcontrol.model.io import load_targets, save_targets
+from mtcontrol.paper.experiments import Task
+from mtcontrol.paper.plots import box_plot
+from mtcontrol.sweeps.runner import read_rows, run_sweep
 from test_reliability import ENV, FAST_FIT, assert_one_line_error, start
 
 
@@ -98,7 +99,7 @@ def test_d7_d19_d23_in_real_processes(tmp_path):
 #: other, in a process whose memory is limited: a read of /dev/zero would fill it.
 NEVER_READ = textwrap.dedent("""
     import json, resource, signal, sys
-    from mtcontrol.cli import main
+    from mtcontrol.cli.app import main
     resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
     signal.alarm(60)  # a blocking open of a FIFO would wait for ever
     for args in json.loads(sys.argv[1]):

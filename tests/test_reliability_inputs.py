@@ -14,16 +14,17 @@ import numpy as np
 import pytest
 
 import mtcontrol
-from mtcontrol._memory import check_fit_memory, fit_memory_estimate
 from mtcontrol._serialize import dumps
-from mtcontrol.cli import main
+from mtcontrol.cli.app import main
 from mtcontrol.exceptions import InvalidInputError
+from mtcontrol.fitting._memory import check_fit_memory, fit_memory_estimate
+from mtcontrol.fitting.budgets import default_budget
+from mtcontrol.fitting.results import FitResult
 from mtcontrol.h2 import h2_error
-from mtcontrol.io import load_targets, save_targets
-from mtcontrol.multitask_objective import MultiTaskObjective
-from mtcontrol.results import FitResult
-from mtcontrol.starts import default_budget
-from mtcontrol.sweep import Task, read_rows, run_sweep
+from mtcontrol.model.io import load_targets, save_targets
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.paper.experiments import Task
+from mtcontrol.sweeps.runner import read_rows, run_sweep
 
 
 @pytest.fixture(scope="module")

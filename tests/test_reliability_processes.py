@@ -10,10 +10,10 @@ import time
 
 import pytest
 
-from mtcontrol._dask import check_address
-from mtcontrol.cli import main
+from mtcontrol.cli.app import main
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.sweep import read_rows
+from mtcontrol.sweeps._dask import check_address
+from mtcontrol.sweeps.runner import read_rows
 from test_reliability import _children, _descendants, assert_one_line_error, start
 
 #: Two fits that run for minutes (64 starts, 20000 iterations): long enough that every

@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 import mtcontrol
-from mtcontrol.cli import main
+from mtcontrol.cli.app import main
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.objective import evaluate_cost
-from mtcontrol.realization import linear_range, realize
-from mtcontrol.results import AdaptResult, FitResult
-from mtcontrol.sweep import Task, read_rows, run_sweep
-from mtcontrol.switching import simulate_switching
+from mtcontrol.fitting.results import AdaptResult, FitResult
+from mtcontrol.nonlinear.realization import linear_range, realize
+from mtcontrol.nonlinear.switching import simulate_switching
+from mtcontrol.objective.reference import evaluate_cost
+from mtcontrol.paper.experiments import Task
+from mtcontrol.sweeps.runner import read_rows, run_sweep
 from test_reliability import assert_one_line_error
 
 PLANT = ([[-1.0, 0.0], [0.0, -2.0]], [[1.0], [1.0]], [[1.0, 0.5]])

@@ -12,7 +12,7 @@ from mtcontrol import fit, random_targets
 from mtcontrol._serialize import as_float, atomic_write_text, dumps, jsonable
 from mtcontrol._validation import check_positive_float, check_positive_int, check_seed
 from mtcontrol.exceptions import InvalidInputError
-from mtcontrol.results import FitResult
+from mtcontrol.fitting.results import FitResult
 
 
 def strict_loads(text):

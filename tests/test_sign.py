@@ -11,7 +11,13 @@ import pytest
 
 import mtcontrol
 from mtcontrol import FitResult, InvalidInputError, NeuralController
-from mtcontrol.loops import as_plants, check_desired_loops, feedback_loop, positive, result_sign
+from mtcontrol.model.feedback import (
+    as_plants,
+    check_desired_loops,
+    feedback_loop,
+    positive,
+    result_sign,
+)
 from pc_plants import DOUBLE, MOTOR, python_control_lqg
 from test_discrete import NAMES, PLANTS, exact
 

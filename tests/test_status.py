@@ -10,13 +10,13 @@ import pytest
 
 import mtcontrol
 from mtcontrol import ConvergenceWarning, FitResult
-from mtcontrol.optimize import (
+from mtcontrol.fitting.results import STATUS_MESSAGES, stop_status
+from mtcontrol.optimize.drivers import (
     STOP_REASONS,
     batch_bfgs,
     batch_gradient_descent,
     batch_trust_region,
 )
-from mtcontrol.results import STATUS_MESSAGES, stop_status
 
 
 class Quadratic:

@@ -14,11 +14,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mtcontrol import fit
-from mtcontrol.bounds import upper_bound
-from mtcontrol.experiments import figure_tasks
-from mtcontrol.fitting import DEFAULT_METHOD
-from mtcontrol.sweep import ROW_FIELDS, ResultStore, Task, read_rows, row_key, rows_equal, run_sweep
-from mtcontrol.targets import as_targets, h2_norm_squared, random_targets
+from mtcontrol._defaults import DEFAULT_METHOD
+from mtcontrol.bounds.upper import upper_bound
+from mtcontrol.model.targets import as_targets, h2_norm_squared, random_targets
+from mtcontrol.paper.experiments import Task, figure_tasks
+from mtcontrol.sweeps.runner import read_rows, run_sweep
+from mtcontrol.sweeps.store import ROW_FIELDS, ResultStore, row_key, rows_equal
 
 
 def small_tasks(bound=True):
@@ -184,7 +185,7 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
     task = small_tasks()[0]
     with pytest.raises(ValueError, match=r"tasks\[1\] repeats tasks\[0\]"):
         run_sweep([task, task], tmp_path)
-    with pytest.raises(ValueError, match=r"tasks\[0\] is not a mtcontrol.sweep.Task"):
+    with pytest.raises(ValueError, match=r"tasks\[0\] is not a sweep task"):
         run_sweep([("fig3", 0)], tmp_path)
     with pytest.raises(ValueError, match="workers must be an integer >= 0"):
         run_sweep([task], tmp_path, workers=-1)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from mtcontrol.targets import as_target, as_targets, h2_norm_squared, random_targets
+from mtcontrol.model.targets import as_target, as_targets, h2_norm_squared, random_targets
 
 
 def test_random_targets_are_stable_strictly_proper_and_seeded():

@@ -9,7 +9,8 @@ import pytest
 matplotlib.use("Agg")
 
 import mtcontrol  # noqa: E402
-from mtcontrol.simulation import ImpulseResponse, SwitchingRun  # noqa: E402
+from mtcontrol.nonlinear.simulation import ImpulseResponse  # noqa: E402
+from mtcontrol.nonlinear.switching import SwitchingRun
 from test_discrete import NAMES, PLANTS, exact  # noqa: E402
 
 

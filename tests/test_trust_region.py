@@ -6,28 +6,27 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import mtcontrol
-from mtcontrol._subproblems import eigen_steps
-from mtcontrol._trust_region import (
-    ArrowFactor,
+from mtcontrol.fitting.budgets import default_budget, halving_cuts, run_settings
+from mtcontrol.fitting.starts import random_starts
+from mtcontrol.objective.batched import MultiTaskObjective
+from mtcontrol.optimize.drivers import SinhCoordinates, batch_trust_region, halving_schedule
+from mtcontrol.optimize.models import (
+    SOLVERS,
+    Arrow,
     ArrowModel,
-    SpectralFactor,
     SpectralModel,
     arrow_fd_hessian,
+    choose_solver,
+    fd_hessian,
+    solver_work,
+)
+from mtcontrol.optimize.subproblems import (
+    ArrowFactor,
+    SpectralFactor,
+    eigen_steps,
     more_sorensen_step,
     steihaug_step,
 )
-from mtcontrol.multitask_objective import MultiTaskObjective
-from mtcontrol.optimize import (
-    SOLVERS,
-    Arrow,
-    SinhCoordinates,
-    batch_trust_region,
-    choose_solver,
-    fd_hessian,
-    halving_schedule,
-    solver_work,
-)
-from mtcontrol.starts import default_budget, halving_cuts, random_starts, run_settings
 
 
 def random_arrow(rng, s, b, nb, rank):
@@ -291,7 +290,7 @@ def test_evaluation_in_chunks_equals_one_batch(monkeypatch):
     objective, _, _ = small_problem()
     X = random_starts(objective, 7, np.random.default_rng(2))
     whole = objective.evaluate_tasks(X)
-    monkeypatch.setattr("mtcontrol.multitask_objective.CHUNK_ENTRIES",
+    monkeypatch.setattr("mtcontrol.objective.batched.CHUNK_ENTRIES",
                         2 * objective.M * objective.N ** 2)
     for a, b in zip(objective.evaluate_tasks(X), whole):
         np.testing.assert_allclose(a, b, rtol=1e-13)  # batched products may round apart

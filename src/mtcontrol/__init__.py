@@ -5,12 +5,13 @@ One nonlinear softplus recurrent controller ``x' = -x + Phi(W x + d) + B u``,
 bias ``d`` changes between them (Casti, Baggio, Zampieri, Pasqualetti, "Controllable
 Neural Architectures for Multi-Task Control", arXiv 2501.19059).
 
-The names below are the public interface; each lives in a module of one idea
-(:mod:`mtcontrol.controller`, :mod:`mtcontrol.targets`, :mod:`mtcontrol.objective`,
-:mod:`mtcontrol.fitting`, :mod:`mtcontrol.closed_loop_fit`, :mod:`mtcontrol.family`,
-:mod:`mtcontrol.adaptation`,
-:mod:`mtcontrol.results`, :mod:`mtcontrol.bounds`, :mod:`mtcontrol.plants`,
-:mod:`mtcontrol.loops`, :mod:`mtcontrol.simulation`, :mod:`mtcontrol.demo`, ...).
+The names below are the public interface.  Each lives in a module of a folder that is a
+chapter of the user guide: :mod:`mtcontrol.model` (targets, the network, its loops),
+:mod:`mtcontrol.objective`, :mod:`mtcontrol.optimize`, :mod:`mtcontrol.fitting`,
+:mod:`mtcontrol.family`, :mod:`mtcontrol.bounds`, :mod:`mtcontrol.nonlinear`,
+:mod:`mtcontrol.sweeps` and :mod:`mtcontrol.paper`, on the ground utilities at the top
+(:mod:`mtcontrol.exceptions`, :mod:`mtcontrol.activation`, :mod:`mtcontrol.lti`,
+:mod:`mtcontrol.h2`).
 
 ``import mtcontrol`` itself imports nothing heavy: the first use of a public name
 imports them all (NumPy, SciPy, python-control with them), so that ``mtcontrol
@@ -18,10 +19,8 @@ imports them all (NumPy, SciPy, python-control with them), so that ``mtcontrol
 """
 
 import importlib
-import sys
-import types
 
-__version__ = "0.2.0"
+from ._version import __version__ as __version__
 
 __all__ = [
     # the controller
@@ -55,36 +54,37 @@ __all__ = [
 #: The module that defines each public name (imported on first use).
 _HOMES = {
     "activation": ("logit", "sigmoid", "softplus", "softplus_inverse"),
-    "adaptation": ("adapt",),
-    "bounds": (
-        "impulse_lower_bound", "impulse_peak_error", "l1_error", "scalar_l1_lower_bound",
-        "trivial_bound", "upper_bound",
-    ),
-    "closed_loop_fit": ("fit_closed_loop",),
-    "controller": ("EquilibriumInfo", "NeuralController"),
-    "demo": ("run_demo",),
     "exceptions": (
         "ConvergenceWarning", "EquilibriumError", "InvalidInputError", "MtcontrolError",
         "NotHurwitzError", "UnsafeSwitchWarning",
     ),
-    "family": ("fit_family",),
-    "family_report": ("family_report",),
-    "family_result": ("FamilyMember", "FamilyResult"),
-    "family_simulation": ("FamilyRun", "simulate_family"),
-    "fitting": ("fit",),
-    "io": ("load_targets", "save_targets"),
-    "loops": ("feedback_loop", "loop_errors", "loops", "neural_loop"),
     "lti": ("spectral_abscissa",),
-    "objective": ("CostEvaluation", "cost_and_gradient", "evaluate_cost", "task_costs"),
-    "plants": ("benchmark_controllers", "benchmark_plants", "lqg_controller"),
-    "realization": ("LinearRange", "linear_range", "realize"),
-    "results": ("AdaptResult", "FitResult"),
-    "simulation": ("nonlinear_impulse_response",),
-    "switching": ("simulate_switching", "tracking", "transition_risks"),
-    "targets": (
+    "model.controller": ("EquilibriumInfo", "NeuralController"),
+    "model.feedback": ("feedback_loop", "loop_errors", "loops", "neural_loop"),
+    "model.io": ("load_targets", "save_targets"),
+    "model.lqg": ("lqg_controller",),
+    "model.targets": (
         "Plant", "Target", "as_plant", "as_target", "as_targets", "h2_norm_squared",
         "random_targets", "to_statespace",
     ),
+    "objective.reference": ("cost_and_gradient", "evaluate_cost", "task_costs"),
+    "objective.terms": ("CostEvaluation",),
+    "bounds.impulse": ("impulse_lower_bound", "impulse_peak_error"),
+    "bounds.l1": ("l1_error", "scalar_l1_lower_bound"),
+    "bounds.upper": ("trivial_bound", "upper_bound"),
+    "fitting.adaptation": ("adapt",),
+    "fitting.closed_loop": ("fit_closed_loop",),
+    "fitting.dispatch": ("fit",),
+    "fitting.results": ("AdaptResult", "FitResult"),
+    "family.design": ("fit_family",),
+    "family.report": ("family_report",),
+    "family.result": ("FamilyMember", "FamilyResult"),
+    "family.simulation": ("FamilyRun", "simulate_family"),
+    "nonlinear.realization": ("LinearRange", "linear_range", "realize"),
+    "nonlinear.simulation": ("nonlinear_impulse_response",),
+    "nonlinear.switching": ("simulate_switching", "tracking", "transition_risks"),
+    "paper.demo": ("run_demo",),
+    "paper.plants": ("benchmark_controllers", "benchmark_plants"),
 }
 
 
@@ -104,19 +104,3 @@ def __getattr__(name):
 
 def __dir__():
     return sorted(set(globals()) | set(__all__))
-
-
-class _Package(types.ModuleType):
-    """The package module.  Importing the submodule :mod:`mtcontrol.loops` would bind
-    it here under the name of the function :func:`mtcontrol.loops`; that binding is
-    dropped, so that the name keeps meaning the function (as when everything was
-    imported with the package)."""
-
-    def __setattr__(self, name, value):
-        if (name in __all__ and isinstance(value, types.ModuleType)
-                and value.__name__ == f"{__name__}.{name}"):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

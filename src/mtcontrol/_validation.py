@@ -14,8 +14,8 @@ from ._defaults import WEIGHT_LIMIT, Z_MAX_LIMIT
 from .exceptions import InvalidInputError
 
 __all__ = ["check_positive_int", "check_seed", "check_positive_float", "check_choice",
-           "check_gain_penalty", "check_z_max", "check_index", "check_times", "check_weights",
-           "check_sign", "SIGNS", "convention"]
+           "check_gain_penalty", "check_z_max", "check_index", "check_times",
+           "check_weights", "check_sign", "SIGNS", "convention", "check_integer"]
 
 #: The loop conventions ``u = sign K(s) y``: the controller's output times ``sign`` is
 #: the plant input (``control.feedback(plant, controller, sign=sign)``).
@@ -40,6 +40,15 @@ def check_positive_int(name: str, value, minimum: int = 1) -> int:
             minimum, f"an integer >= {minimum}")
         raise InvalidInputError(f"{name} must be {what}, got {value!r}")
     return int(value)
+
+
+def check_integer(name: str, value, minimum: int, label: str) -> int:
+    """``value`` as an ``int >= minimum``: numpy integers too, but neither floats nor
+    bools (the fields of JSON rows); the message starts with ``label``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise InvalidInputError(f"{label}: {name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
 
 
 def check_seed(name: str, value) -> int:

@@ -21,8 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mpmath_reference  # noqa: E402
 import mtcontrol  # noqa: E402
-from mtcontrol.loops import loops  # noqa: E402
-from mtcontrol.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants  # noqa: E402
+from mtcontrol.model.feedback import loops  # noqa: E402
+from mtcontrol.paper.plants import PLANT_NAMES, benchmark_controllers, benchmark_plants  # noqa: E402
 
 #: The fits are made without the conditioning term, which keeps networks small: these
 #: are the badly scaled networks the numerics must still get right.

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import warnings
 
+from .._defaults import METHODS
 from .._serialize import dumps
-from ..adaptation import adapt
 from ..exceptions import ConvergenceWarning
-from ..fitting import METHODS, fit
-from ..io import load_target
-from ..results import FitResult
+from ..fitting.adaptation import adapt
+from ..fitting.dispatch import fit
+from ..fitting.results import FitResult
+from ..model.io import load_target
 from .common import (
     HelpFormatter,
     add_common_arguments,

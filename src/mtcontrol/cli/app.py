@@ -1,4 +1,4 @@
-"""The ``mtcontrol`` command line proper (:func:`mtcontrol.cli.main` imports it for
+"""The ``mtcontrol`` command line proper (:func:`mtcontrol.__main__.main` imports it for
 every command but ``--version``).  Each subcommand lives in its own module of this
 package and exposes ``register(subparsers)``; :data:`MODULES` lists them in the order
 ``mtcontrol --help`` shows them."""
@@ -14,10 +14,10 @@ import warnings
 
 from threadpoolctl import threadpool_limits
 
-from .. import __version__
-from .._processes import interruptions, signal_name
 from .._serialize import check_current_directory
+from .._version import __version__
 from ..exceptions import MtcontrolError
+from ..sweeps._processes import interruptions, signal_name
 from . import adapt, bounds, demo, fit, reproduce
 from .common import StandardOutputError, flush_stdout
 

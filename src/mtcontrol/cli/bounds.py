@@ -5,18 +5,14 @@ from __future__ import annotations
 import math
 import warnings
 
-from .._memory import check_bounds_memory, check_fit_memory
 from .._serialize import dumps
 from .._validation import check_positive_int
-from ..bounds import (
-    impulse_lower_bound,
-    impulse_peak_error,
-    l1_error,
-    scalar_l1_lower_bound,
-    upper_bound,
-)
+from ..bounds.impulse import impulse_lower_bound, impulse_peak_error
+from ..bounds.l1 import l1_error, scalar_l1_lower_bound
+from ..bounds.upper import upper_bound
 from ..exceptions import ConvergenceWarning
-from ..fitting import fit
+from ..fitting._memory import check_bounds_memory, check_fit_memory
+from ..fitting.dispatch import fit
 from .common import (
     HelpFormatter,
     add_common_arguments,

@@ -10,8 +10,8 @@ import textwrap
 from .._serialize import atomic_write_text, check_output_dir, check_output_file
 from .._validation import check_positive_float, check_positive_int, check_seed
 from ..exceptions import InvalidInputError, MtcontrolError
-from ..io import read_target_objects, target_sizes, targets_from_objects
-from ..targets import as_targets, random_targets
+from ..model.io import read_target_objects, target_sizes, targets_from_objects
+from ..model.targets import as_targets, random_targets
 
 
 class StandardOutputError(MtcontrolError):

@@ -5,23 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .._validation import (
-    check_gain_penalty,
-    check_positive_float,
-    check_positive_int,
-    check_z_max,
-)
-from ..demo import FILES, run_demo
+from .._defaults import DEFAULT_OUTPUT
+from .._validation import check_gain_penalty, check_positive_float, check_positive_int, check_z_max
 from ..exceptions import InvalidInputError
-from ..realization import DEFAULT_OUTPUT
-from .common import (
-    HelpFormatter,
-    add_common_arguments,
-    emit,
-    format_table,
-    max_memory,
-    output_dir,
-)
+from ..paper.demo import FILES, run_demo
+from .common import HelpFormatter, add_common_arguments, emit, format_table, max_memory, output_dir
 
 
 def register(sub) -> None:

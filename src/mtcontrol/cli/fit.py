@@ -5,15 +5,15 @@ from __future__ import annotations
 import math
 import warnings
 
-from .._defaults import Z_MAX
-from .._memory import check_fit_memory
+from .._defaults import DEFAULT_METHOD, METHODS, Z_MAX
 from .._serialize import dumps
 from .._validation import check_sign, check_z_max
 from ..exceptions import ConvergenceWarning
-from ..fitting import DEFAULT_METHOD, METHODS, fit
-from ..io import load_plants
-from ..starts import budget_table
-from ..targets import h2_norm_squared
+from ..fitting._memory import check_fit_memory
+from ..fitting.budgets import budget_table
+from ..fitting.dispatch import fit
+from ..model.io import load_plants
+from ..model.targets import h2_norm_squared
 from .common import (
     HelpFormatter,
     add_common_arguments,

@@ -5,10 +5,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .._dask import DASK_TIMEOUT, check_address
+from .._defaults import DEFAULT_METHOD, METHODS
 from .._validation import check_positive_float
 from ..exceptions import InvalidInputError
-from ..experiments import (
+from ..paper.experiments import (
     FIGURES,
     PAPER,
     PROTOCOLS,
@@ -18,9 +18,10 @@ from ..experiments import (
     mean_summary,
     rows_for,
 )
-from ..fitting import DEFAULT_METHOD, METHODS
-from ..plots import box_plot, mean_plot
-from ..sweep import CSV_NAME, JSONL_NAME, STORE_FILES, run_sweep
+from ..paper.plots import box_plot, mean_plot
+from ..sweeps._dask import DASK_TIMEOUT, check_address
+from ..sweeps.runner import run_sweep
+from ..sweeps.store import CSV_NAME, JSONL_NAME, STORE_FILES
 from .common import (
     HelpFormatter,
     add_common_arguments,
@@ -40,7 +41,7 @@ Every fit is appended to DIR/results.jsonl as soon as it ends; run the same comm
 again after an interruption and only the missing fits run (an incomplete last line
 left by a kill is detected and redone). When the sweep completes, DIR gets
 results.jsonl and results.csv in canonical order, figN.png, and the tables are printed.
-Set and fit seeds derive from --seed (see mtcontrol.experiments)."""
+Set and fit seeds derive from --seed (see mtcontrol.paper.experiments)."""
 
 
 #: The protocol each grid option applies to, and what it sets.

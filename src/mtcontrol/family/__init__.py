@@ -1,0 +1,1 @@
+"""One network and a bias schedule for a whole plant family."""

@@ -1,0 +1,1 @@
+"""Fitting the network: open and closed loop, adaptation, starts, budgets, results."""

@@ -1,0 +1,1 @@
+"""The fitted network as a nonlinear controller: simulation, range, switching."""

@@ -1,0 +1,1 @@
+"""Batched optimizers for any ``evaluate(X) -> (costs, grads)``."""

@@ -1,0 +1,1 @@
+"""Resumable parallel sweeps of fits: executors and the crash-safe store."""
