@@ -270,15 +270,16 @@ def test_peak_error_of_first_order_systems_matches_the_analytic_value(a, ri, x, 
     a, x = -a, -x
     D = np.array([[0.5]])
     W = np.array([[2.0 * (x + 1.0)]])                       # -1 + D W = x
-    J2, sups, times = impulse_peak_error(W, [[1.0]], [[r]], D, [([[a]], [[1.0]], [[ri]])],
-                                         return_details=True)
-    assert J2 == pytest.approx(first_order_peak(ri, a, r, x), rel=1e-9, abs=1e-14)
+    peak = impulse_peak_error(W, [[1.0]], [[r]], D, [([[a]], [[1.0]], [[ri]])])
+    assert peak.sups.shape == peak.times.shape == (1,) and peak.value == peak.sups[0]
+    assert peak.value == pytest.approx(first_order_peak(ri, a, r, x), rel=1e-9, abs=1e-14)
 
 
 def test_peak_error_of_a_mimo_fit_matches_a_dense_grid():
     targets = random_targets(2, 2, inputs=2, outputs=2, seed=8)
     result = fit(targets, 2, seed=0, restarts=1, maxiter=30)
-    J2, sups, _ = impulse_peak_error(result, return_details=True)
+    peak = impulse_peak_error(result)
+    J2, sups = peak.value, peak.sups
     c = result.controller
     for i, t in enumerate(result.targets):
         A = scipy.linalg.block_diag(t.A, c.linearized_matrix(result.D[i]))
@@ -292,14 +293,15 @@ def test_peak_error_of_a_mimo_fit_matches_a_dense_grid():
         assert dense <= sups[i] * (1 + 1e-10)
         assert sups[i] <= dense * (1 + 1e-4)
     # Explicit arrays give the same value as the FitResult.
-    assert impulse_peak_error(c.W, c.B, c.C, result.D, targets) == pytest.approx(J2, rel=1e-12)
+    assert impulse_peak_error(c.W, c.B, c.C, result.D, targets).value == pytest.approx(
+        J2, rel=1e-12)
 
 
 @pytest.mark.parametrize("seed,M,N", [(1, 3, 1), (2, 4, 2), (3, 5, 3)])
 def test_J2_of_fitted_controllers_is_above_theorem4(seed, M, N):
     targets = random_targets(M, 2, seed=seed)
     result = fit(targets, N, seed=seed, restarts=2, maxiter=60)
-    assert impulse_peak_error(result) >= impulse_lower_bound(targets)
+    assert impulse_peak_error(result).value >= impulse_lower_bound(targets)
 
 
 @few
@@ -310,7 +312,7 @@ def test_J2_of_any_controller_is_above_theorem4(seed, M, N, m):
     W = rng.standard_normal((N, N))
     W *= 0.9 / np.linalg.norm(W, 2)
     J2 = impulse_peak_error(W, rng.standard_normal((N, m)), rng.standard_normal((m, N)),
-                            rng.random((M, N)) * 0.98 + 0.01, targets)
+                            rng.random((M, N)) * 0.98 + 0.01, targets).value
     assert J2 >= impulse_lower_bound(targets)
 
 
@@ -347,7 +349,8 @@ def test_l1_error_matches_quadrature_split_at_the_crossing(a, ri, x, r):
     edges = [0.0] + sorted(set(points)) + [math.inf]
     numeric = sum(quad(f, lo, hi, epsabs=1e-13, epsrel=1e-12, limit=200)[0]
                   for lo, hi in zip(edges[:-1], edges[1:]))
-    assert l1_error(scalar([a], [ri]), r, [x]) == pytest.approx(numeric, rel=1e-8, abs=1e-12)
+    assert l1_error(scalar([a], [ri]), r, [x]).value == pytest.approx(numeric, rel=1e-8,
+                                                                      abs=1e-12)
 
 
 def zoom(f, centers, width, levels=16, points=21):
@@ -460,7 +463,10 @@ def test_l1_error_of_a_first_order_fit():
     c = result.controller
     x = -1.0 + result.D[:, 0] * c.W[0, 0]
     J1 = l1_error(result)
-    assert J1 == pytest.approx(l1_error(targets, c.B[0, 0] * c.C[0, 0], x), rel=1e-14)
+    assert J1.value == pytest.approx(l1_error(targets, c.B[0, 0] * c.C[0, 0], x).value,
+                                     rel=1e-14)
+    assert J1.value == pytest.approx(J1.terms.sum(), rel=1e-15) and J1.terms.shape == (3,)
+    J1 = J1.value
     assert J1 >= scalar_l1_lower_bound(targets).sharp_value
 
 

@@ -309,7 +309,7 @@ def test_fit_from_a_stabilizing_start_keeps_every_loop_stable():
     info = result.info
     assert info["objective"] == "closed-loop" and info["closed_loop_stable"]
     assert max(info["closed_loop_abscissa"]) < 0
-    assert all(spectral_abscissa(lin) < 0 for lin in loops(result, plants, desired=False))
+    assert all(spectral_abscissa(lin) < 0 for _, lin in loops(result, plants))
     assert np.max(np.abs(result.pre_activation)) < z_max
     # BFGS only accepts steps that lower the closed-loop cost: never above the start's.
     assert info["closed_loop_cost"] <= start + 1e-12

@@ -97,7 +97,7 @@ def ranges():
 
 
 def deviation(result, i, size):
-    y_l = impulse_response(loops(result, plants(), desired=False)[i], T)[:, 0]
+    y_l = impulse_response(loops(result, plants())[i].neural, T)[:, 0]
     y_n = nonlinear_impulse_response(plants()[i], result.controller, result.bias[i], T,
                                      size=size, x_eq=result.x_eq[i]).y[0]
     return np.max(np.abs(y_n - y_l)) / np.max(np.abs(y_l))

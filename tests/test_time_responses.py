@@ -23,7 +23,7 @@ def test_nonlinear_impulse_response_is_a_named_time_response():
     assert resp.output_labels == ["y[0]"] and resp.state_labels[-1] == "neural_dx[1]"
     t, y = resp                                        # python-control's legacy tuple
     assert t is resp.time and y.shape == (101,)
-    lin = mtcontrol.loops(r, [PLANTS["pendulum"], PLANTS["pendulum"]], desired=False)[0]
+    lin = mtcontrol.loops(r, [PLANTS["pendulum"], PLANTS["pendulum"]])[0].neural
     np.testing.assert_allclose(resp.outputs, control.impulse_response(lin, T).outputs,
                                rtol=1e-3, atol=1e-6)
     assert resp.plot().axes.shape == (1, 1)

@@ -3,7 +3,8 @@
 Nothing here is specific to the paper: Gramians by Lyapunov equations, balanced
 minimal realizations (square-root method), the H-infinity norm, the peak of the impulse
 response ``sup_t ||C e^{At} B||_2``, impulse responses by exact matrix-exponential
-stepping, poles and spectral abscissae.  Squared H2 norms and H2 errors, which must hold
+stepping, poles and spectral abscissae, and the package's one Hurwitz test
+(:func:`hurwitz`).  Squared H2 norms and H2 errors, which must hold
 on every realization, are :mod:`mtcontrol.h2`.
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import minimize_scalar
 
+from ._defaults import HURWITZ_MARGIN
 from .exceptions import InvalidInputError, MissingDependencyError
 
 try:  # SLICOT, the optional extra mtcontrol[slycot]
@@ -26,7 +28,7 @@ except ImportError:  # pragma: no cover - depends on the installation
 
 __all__ = ["gramians", "HSV_RTOL", "BalancedRealization", "balanced_realization", "hinf_norm",
            "HINF_METHODS", "peak_norm", "time_grid", "impulse_response", "poles",
-           "spectral_abscissa"]
+           "spectral_abscissa", "hurwitz", "is_hurwitz"]
 
 #: The methods of :func:`hinf_norm`.
 HINF_METHODS = ("auto", "slycot", "scipy")
@@ -141,7 +143,7 @@ def balanced_realization(A, B, C, *, rtol=HSV_RTOL) -> BalancedRealization:
     A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
     if not (rtol >= 0):
         raise ValueError(f"rtol must be >= 0, got {rtol!r}")
-    if np.max(np.linalg.eigvals(A).real) >= 0:
+    if not is_hurwitz(A):
         raise ValueError("balanced_realization needs a Hurwitz A (the Gramians are infinite)")
     Ab, Bb, Cb, sig, discarded = _square_root_step(A, B, C, rtol=rtol)
     R = sig.size
@@ -371,7 +373,7 @@ def poles(loop) -> np.ndarray:
 
 
 def spectral_abscissa(loop) -> float:
-    """The largest real part of the loop's poles; the loop is stable iff it is < 0.
+    """The largest real part of the loop's poles (stable: :func:`hurwitz` of it).
 
     Parameters
     ----------
@@ -383,3 +385,39 @@ def spectral_abscissa(loop) -> float:
     float
     """
     return float(poles(loop)[0].real)
+
+
+def hurwitz(abscissa, shift=0.0):
+    """Whether spectral abscissae are those of Hurwitz matrices: the package's one test.
+
+    A matrix counts as Hurwitz when its eigenvalues lie left of ``shift -
+    HURWITZ_MARGIN`` (``HURWITZ_MARGIN`` of ``mtcontrol._defaults``, 1e-9): a pole
+    closer to the line than that makes an H2 norm a matter of rounding.
+
+    Parameters
+    ----------
+    abscissa : float or array_like
+        Largest real part(s) of the eigenvalues.
+    shift : float
+        The line the poles must lie left of (0: the imaginary axis).
+
+    Returns
+    -------
+    bool or ndarray of bool
+    """
+    out = np.asarray(abscissa) < shift - HURWITZ_MARGIN
+    return bool(out) if out.ndim == 0 else out
+
+
+def is_hurwitz(A) -> bool:
+    """Whether a square matrix (or a loop's ``A``) is Hurwitz, by :func:`hurwitz`.
+
+    Parameters
+    ----------
+    A : (n, n) array_like or control.StateSpace
+
+    Returns
+    -------
+    bool
+    """
+    return hurwitz(float(poles(A)[0].real))

@@ -5,16 +5,17 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
 from ..exceptions import InvalidInputError
-from ..lti import peak_norm
+from ..lti import is_hurwitz, peak_norm
 from ..model.controller import NeuralController
 from ..model.targets import as_targets
 
-__all__ = ["impulse_lower_bound", "impulse_peak_error"]
+__all__ = ["impulse_lower_bound", "impulse_peak_error", "PeakError"]
 
 
 def impulse_lower_bound(targets) -> float:
@@ -60,15 +61,36 @@ def _controller_and_gains(result_or_W, B, C, D, targets):
                          f"targets {targets[0].m} and {targets[0].p}")
     return ctrl.W, ctrl.B, ctrl.C, D, targets
 
-def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None, *,
-                       return_details=False):
-    """``J_2 = sum_i sup_{t >= 0} ||g_i^D(t) - g_i^L(t)||_2`` of a controller.
+@dataclass(frozen=True)
+class PeakError:
+    """The peak impulse-response error ``J_2`` of a controller (:func:`impulse_peak_error`).
+
+    Attributes
+    ----------
+    value : float
+        ``J_2 = sum_i sup_t ||g_i^D(t) - g_i^L(t)||_2``; ``inf`` if some ``-I + D_i W``
+        is not Hurwitz.
+    sups : (M,) ndarray
+        The per-task suprema.
+    times : (M,) ndarray
+        Where they occur (``nan`` for an unstable linearization).
+    """
+
+    value: float
+    sups: np.ndarray
+    times: np.ndarray
+
+
+def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None) -> PeakError:
+    """The peak impulse-response error ``J_2`` of a controller, per task and summed.
+
+    ``J_2 = sum_i sup_{t >= 0} ||g_i^D(t) - g_i^L(t)||_2``.
 
     ``g_i^D(t) = C_i e^{A_i t} B_i`` and ``g_i^L(t) = C e^{(-I + D_i W) t} B`` are the
     impulse responses of target ``i`` and of the controller's linearization ``i``;
     ``||.||_2`` is the induced 2-norm (largest singular value).  Each supremum is taken
     on an exact-exponential grid adapted to the modes of the error system, then
-    refined around the largest local maxima (:func:`_peak_norm`).
+    refined around the largest local maxima (:func:`mtcontrol.lti.peak_norm`).
 
     Parameters
     ----------
@@ -79,28 +101,22 @@ def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None, *,
     D : (M, N) array_like, optional
         Row ``i`` is the diagonal of ``D_i``.
     targets : sequence, optional
-    return_details : bool
-        Also return the per-task suprema and the times where they occur.
 
     Returns
     -------
-    J2 : float
-        ``inf`` if some ``-I + D_i W`` is not Hurwitz.
-    sups, times : (M,) ndarray, only with ``return_details``
+    PeakError
+        ``value`` (``J_2``), the per-task ``sups`` and their ``times``.
     """
     W, B, C, D, targets = _controller_and_gains(result_or_W, B, C, D, targets)
     N = W.shape[0]
     sups, times = np.empty(len(targets)), np.empty(len(targets))
     for i, t in enumerate(targets):
         A_L = -np.eye(N) + D[i][:, None] * W
-        if np.max(np.linalg.eigvals(A_L).real) >= 0:
+        if not is_hurwitz(A_L):
             sups[i], times[i] = math.inf, math.nan
             continue
         A_err = scipy.linalg.block_diag(t.A, A_L)
         B_err = np.vstack([t.B, B])
         C_err = np.hstack([t.C, -C])
         sups[i], times[i] = peak_norm(A_err, B_err, C_err)
-    J2 = float(np.sum(sups))
-    if return_details:
-        return J2, sups, times
-    return J2
+    return PeakError(float(np.sum(sups)), sups, times)

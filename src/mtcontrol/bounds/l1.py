@@ -2,8 +2,7 @@
 
 First-order SISO targets ``(a_i, b_i, c_i)`` with ``a_i < 0``, ``r_i = b_i c_i > 0`` and a
 first-order controller; ``J_1`` is the sum of the L1 norms of the impulse-response
-errors, evaluated in closed form by :func:`l1_error`.  The names are re-exported by
-:mod:`mtcontrol.bounds`, which holds the three theorems together.
+errors, evaluated in closed form by :func:`l1_error`.
 """
 
 from __future__ import annotations
@@ -17,7 +16,8 @@ from scipy.special import lambertw
 from ..exceptions import InvalidInputError
 from ..model.targets import as_targets
 
-__all__ = ["LAMBERT_W", "RHO_STAR", "ScalarL1Bound", "scalar_l1_lower_bound", "l1_error"]
+__all__ = ["LAMBERT_W", "RHO_STAR", "ScalarL1Bound", "scalar_l1_lower_bound", "l1_error",
+           "L1Error"]
 
 
 #: ``W_{-1}(-1/(2e))``, the Lambert W function on its lower branch (about -2.6783).
@@ -177,8 +177,26 @@ def _l1_terms(r_i, a_i, r, x):
     return out
 
 
-def l1_error(targets, r=None, x=None, *, per_task=False):
-    """``J_1 = sum_i int_0^inf |r_i e^{a_i t} - r e^{x_i t}| dt`` of a first-order controller.
+@dataclass(frozen=True)
+class L1Error:
+    """The L1 error ``J_1`` of a first-order controller (:func:`l1_error`).
+
+    Attributes
+    ----------
+    value : float
+        ``J_1 = sum_i int_0^inf |r_i e^{a_i t} - r e^{x_i t}| dt``.
+    terms : (M,) ndarray
+        Its terms, one per task (``inf`` where ``x_i >= 0`` and ``r != 0``).
+    """
+
+    value: float
+    terms: np.ndarray
+
+
+def l1_error(targets, r=None, x=None) -> L1Error:
+    """The L1 error ``J_1`` of a first-order controller, per task and summed.
+
+    ``J_1 = sum_i int_0^inf |r_i e^{a_i t} - r e^{x_i t}| dt``.
 
     Parameters
     ----------
@@ -191,13 +209,11 @@ def l1_error(targets, r=None, x=None, *, per_task=False):
     x : (M,) array_like, optional
         Its pole for each task, ``x_i = -1 + D_i W`` (any negative values: the relaxed
         problem of Theorem 5).
-    per_task : bool
-        Return the ``M`` terms instead of their sum.
 
     Returns
     -------
-    float or (M,) ndarray
-        ``inf`` where ``x_i >= 0`` and ``r != 0``.
+    L1Error
+        ``value`` (``J_1``) and its per-task ``terms``.
     """
     if hasattr(targets, "controller") and hasattr(targets, "targets"):
         if r is not None or x is not None:
@@ -220,4 +236,4 @@ def l1_error(targets, r=None, x=None, *, per_task=False):
     if not (math.isfinite(r) and np.all(np.isfinite(x))):
         raise InvalidInputError("r and x must be finite")
     terms = _l1_terms(r_i, a, r, x)
-    return terms if per_task else float(np.sum(terms))
+    return L1Error(float(np.sum(terms)), terms)

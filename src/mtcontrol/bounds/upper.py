@@ -44,7 +44,7 @@ from .._validation import check_positive_int
 from ..activation import logit, softplus
 from ..exceptions import InvalidInputError, NotHurwitzError
 from ..h2 import h2_squared
-from ..lti import HSV_RTOL, BalancedRealization, balanced_realization, hinf_norm
+from ..lti import HSV_RTOL, BalancedRealization, balanced_realization, hinf_norm, is_hurwitz
 from ..model.controller import NeuralController
 from ..model.targets import Target, as_targets, h2_norm_squared
 from ..objective.terms import prepare_targets, reference_cost
@@ -390,7 +390,7 @@ def _eigen_condition_sum(A) -> float:
 def _truncation_error(bal: BalancedRealization, N: int) -> float:
     """``||Sigma^B - (A11, B1, C1)||_H2`` (inf if ``A11`` is not Hurwitz)."""
     A11 = bal.A[:N, :N]
-    if np.max(np.linalg.eigvals(A11).real) >= 0:
+    if not is_hurwitz(A11):
         return math.inf
     A = scipy.linalg.block_diag(bal.A, A11)
     B = np.vstack([bal.B, bal.B[:N]])

@@ -132,14 +132,14 @@ def _fit_rows(args, targets, ub, t5, record):
         warnings.simplefilter("ignore", ConvergenceWarning)
         result = fit(targets, args.order, seed=args.seed, restarts=max(args.restarts, 1),
                      maxiter=args.maxiter, init=init, progress=args.progress)
-    J2 = impulse_peak_error(result)
+    J2 = impulse_peak_error(result).value
     rows = [["fitted cost J", result.cost, f"{result.method}, {result.nit} iterations"],
             ["fitted J_2", J2, "peak impulse-response error of the fit"]]
     record["fit"] = {"cost": result.cost, "J2": J2, "nit": result.nit,
                      "success": result.success, "status": result.status,
                      "message": result.message, "seed": args.seed}
     if t5 is not None and args.order == 1:
-        J1 = l1_error(result)
+        J1 = l1_error(result).value
         rows.append(["fitted J_1", J1, "L1 impulse-response error of the fit"])
         record["fit"]["J1"] = J1
     return rows

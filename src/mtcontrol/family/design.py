@@ -51,6 +51,7 @@ from ..fitting.closed_loop import penalty_schedule, polish, refine, stabilize
 from ..fitting.results import STATUS_MESSAGES, stop_status, warn_unconverged
 from ..fitting.starts import initial_point, multistart_starts, run_multistart
 from ..h2 import gramian, h2_error
+from ..lti import hurwitz, is_hurwitz
 from ..model.controller import NeuralController
 from ..model.feedback import as_controller, loop_matrices
 from ..model.lqg import lqg_controller
@@ -212,7 +213,7 @@ def loop_comparison(plant, desired, controller):
     """
     A, B, C = loop_matrices(plant, *controller)
     alpha = float(np.linalg.eigvals(A).real.max())
-    if not alpha < 0:
+    if not hurwitz(alpha):
         return np.inf, alpha
     return max(h2_error(desired, A, B, C).value, 0.0) / desired.h2, alpha
 
@@ -470,7 +471,7 @@ def departure(objective, x, thetas, designs, col_thetas, col_plants, sched) -> f
         if design is None:
             return np.inf
         A_d, B_d, C_d = loop_matrices(P, *design)
-        if not np.linalg.eigvals(A_d).real.max() < 0:
+        if not is_hurwitz(A_d):
             continue              # the interpolated design does not stabilize: no reference
         network = (-np.eye(W.shape[-1]) + sigmoid(z_j)[:, None] * W[0], B[0], C[0])
         worst = max(worst, loop_comparison(P, gramian(A_d, B_d, C_d), network)[0])
@@ -505,5 +506,5 @@ def _diagnostics(result, checked, check_thetas, x):
             "relative_loop_errors": result.relative_loop_errors.tolist(),
             "check_thetas": np.asarray(check_thetas).tolist(),
             "check_abscissa": alpha.tolist(),
-            "check_stable": bool(np.all(alpha < 0)),
+            "check_stable": bool(np.all(hurwitz(alpha))),
             "W_norm": float(np.linalg.norm(result.controller.W))}

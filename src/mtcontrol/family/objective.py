@@ -35,10 +35,10 @@ import numpy as np
 import scipy.linalg
 from numpy.polynomial import legendre
 
-from .._defaults import HURWITZ_MARGIN
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
 from ..h2 import balancing_exponents, scale_realization
+from ..lti import hurwitz
 from ..model.feedback import as_plants
 from ..objective.modal import EIG_COND_LIMIT, eig_with_inverse
 
@@ -380,7 +380,7 @@ class ScheduledObjective:
             return
         W, B, C, z, _ = self.network(X[rows], col.basis)
         alpha = col.abscissae(W, B, C, z).max(axis=1)
-        stable = alpha < self.shift - HURWITZ_MARGIN
+        stable = hurwitz(alpha, self.shift)
         costs[rows[~stable]] = np.inf
         if not self.barrier:
             return
@@ -445,6 +445,6 @@ class ScheduledObjective:
         collocation loop is stable."""
         if self.collocation is not None:
             W, B, C, z, _ = self.network(X, self.collocation.basis)
-            if not np.all(self.collocation.abscissae(W, B, C, z) < -HURWITZ_MARGIN):
+            if not np.all(hurwitz(self.collocation.abscissae(W, B, C, z))):
                 return np.inf
         return self.base.accurate_cost(self.to_base(np.asarray(X, dtype=float)))

@@ -29,6 +29,7 @@ import numpy as np
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
 from ..h2 import gramian
+from ..lti import hurwitz
 from ..model.feedback import as_controller, loop_matrices
 from .design import family_members, interpolated_design, loop_comparison
 from .result import FamilyResult
@@ -93,7 +94,7 @@ def family_report(result: FamilyResult, plant_of, thetas, *, controller_of=None)
         A_d, B_d, C_d = loop_matrices(P, *own)
         alpha_d = float(np.linalg.eigvals(A_d).real.max())
         desired_alpha.append(alpha_d)
-        desired = gramian(A_d, B_d, C_d) if alpha_d < 0 else None
+        desired = gramian(A_d, B_d, C_d) if hurwitz(alpha_d) else None
         nearest = int(np.argmin(np.abs(result.thetas - theta)))
         network = (c.linearized_matrix(sigmoid(z_t)), c.B, c.C)
         candidates = {"network": network, "nearest": as_controller(result.targets[nearest]),
@@ -109,7 +110,7 @@ def family_report(result: FamilyResult, plant_of, thetas, *, controller_of=None)
                 error, alpha = np.nan, float(np.linalg.eigvals(A).real.max())
             else:
                 error, alpha = loop_comparison(P, desired, controller)
-            rows[name].append({"stable": bool(alpha < 0), "relative_error": float(error),
+            rows[name].append({"stable": bool(hurwitz(alpha)), "relative_error": float(error),
                                "abscissa": alpha})
     report = {"theta": sweep.tolist(), "desired_abscissa": desired_alpha}
     for name, items in rows.items():

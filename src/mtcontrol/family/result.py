@@ -20,6 +20,7 @@ import numpy as np
 from .._serialize import atomic_write_text, dumps, jsonable, read_json
 from ..exceptions import InvalidInputError
 from ..fitting.results import FORMAT_VERSION, FitResult, TaskViews, costs_close, family_fields
+from ..lti import hurwitz
 from ..model.controller import NeuralController
 from ..model.targets import Target, to_statespace
 from ..objective.batched import MultiTaskObjective
@@ -356,7 +357,7 @@ def _check_consistent(result: FamilyResult) -> None:
     if result.status == 2:
         return
     alpha = result.collocation_abscissae()
-    bad = np.flatnonzero(~(alpha < 0))
+    bad = np.flatnonzero(~hurwitz(alpha))
     if bad.size:
         j = int(bad[0])
         raise InvalidInputError(

@@ -28,6 +28,7 @@ from .._progress import progress_callback
 from .._validation import check_positive_int, check_seed
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
+from ..lti import hurwitz
 from ..model.controller import NeuralController
 from ..model.feedback import as_plants
 from ..model.targets import as_target, h2_norm_squared
@@ -205,8 +206,8 @@ def _closed_loop_starts(problem: ClosedLoopBiasObjective, train_z, restarts, rng
     if len(chosen) < wanted:
         W = problem.controller.W
         D = sigmoid(problem.objective.z_from_zeta(X))
-        hurwitz = np.linalg.eigvals(-np.eye(W.shape[0]) + D[:, :, None] * W).real.max(-1) < 0
-        rest = np.flatnonzero(hurwitz & ~np.isfinite(costs))
+        stable = hurwitz(np.linalg.eigvals(-np.eye(W.shape[0]) + D[:, :, None] * W).real.max(-1))
+        rest = np.flatnonzero(stable & ~np.isfinite(costs))
         alpha = problem.abscissae(X[rest])[:, 0]
         for k in _diverse(rest[np.argsort(alpha, kind="stable")], Z, radius, 2 * wanted):
             x, _ = stabilize(problem, X[k], stage_iter=30, max_stages=12, callback=None)
@@ -357,6 +358,6 @@ def _verified_best(problem: ClosedLoopBiasObjective, run, info) -> int:
     info.update({"closed_loop_error": float(errors[0]),
                  "closed_loop_relative_error":
                      float(errors[0] / problem.objective.desired_h2_squared[0]),
-                 "closed_loop_abscissa": alpha, "closed_loop_stable": bool(alpha < 0),
+                 "closed_loop_abscissa": alpha, "closed_loop_stable": bool(hurwitz(alpha)),
                  "verified_costs": list(verified.values())})
     return best

@@ -48,6 +48,7 @@ from .._progress import progress_callback
 from .._validation import check_gain_penalty, check_positive_int, check_seed, check_sign
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
+from ..lti import hurwitz
 from ..model.controller import NeuralController
 from ..model.feedback import (
     as_plants,
@@ -106,7 +107,7 @@ def stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, 
     for _ in range(max_stages + 1):
         theta = objective.normalize(theta)
         alpha = float(objective.abscissae(theta).max())
-        if alpha < 0 and np.isfinite(objective.evaluate(theta)[0]):
+        if hurwitz(alpha) and np.isfinite(objective.evaluate(theta)[0]):
             return theta, used
         if last is not None and alpha > last - 0.1 * abs(last):
             factor *= 10.0

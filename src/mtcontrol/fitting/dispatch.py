@@ -142,13 +142,15 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         measured default.
     plants : sequence of control.StateSpace, optional
         One plant per target: fit the closed loops instead of the controllers
-        (:func:`mtcontrol.fit_closed_loop`; ``method`` must then be the default).
+        (:func:`mtcontrol.fit_closed_loop`, in one BLAS thread as every fit; ``method``
+        must then be the default, and ``max_memory`` guards its open-loop stage).
     progress : bool or None
         Show a tqdm progress bar over iterations (``None``: only on a terminal).
     max_memory : "auto", float or None
         Refuse, before any work, a fit whose estimated memory
-        (:func:`mtcontrol.fitting._memory.fit_memory_estimate`) exceeds this many bytes;
-        ``"auto"`` is the memory available now, ``None`` skips the check.
+        (:func:`mtcontrol.fitting._memory.fit_memory_estimate`; with ``plants``, of its
+        open-loop stage) exceeds this many bytes; ``"auto"`` is the memory available now,
+        ``None`` skips the check.
     sign : {1, -1}, optional
         With ``plants``: the loop convention of the targets (default ``+1``,
         :func:`mtcontrol.fit_closed_loop`); without plants no loop is formed and it may
@@ -175,7 +177,7 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     if maxiter is not None:
         maxiter = check_positive_int("maxiter", maxiter)
     z_max = check_z_max("z_max", z_max)
-    memory_limit(max_memory)  # its value checked even where it is not used
+    memory_limit(max_memory)  # its value checked before any work
     check_weights(weights)
     if plants is None and sign is not None:
         raise InvalidInputError("sign= applies to closed-loop fits: give plants= as well (an "
@@ -184,36 +186,51 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
     if plants is not None and method != DEFAULT_METHOD:
         raise InvalidInputError(f"method={method!r} applies to open-loop fits: with plants= "
                                 "the closed-loop fit (mtcontrol.fit_closed_loop) runs")
-    if plants is not None and max_memory != "auto":  # its open-loop stage: a lower bound
-        ts = as_targets(targets)
-        check_fit_memory([t.n for t in ts], N, ts[0].m, ts[0].p,
-                         restarts or closed_loop_budget(len(ts), N, ts[0].m, ts[0].p)[0], method,
-                         max_memory)
-    if plants is not None:
-        penalty = {} if gain_penalty is None else {"gain_penalty": gain_penalty}
-        return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
-                               restarts=restarts, weights=weights, z_max=z_max,
-                               init=init, progress=progress,
-                               sign=1 if sign is None else sign, **penalty)
     targets = as_targets(targets)
-    if method == "multistart":
-        budget = default_budget(len(targets), N)
-        restarts = restarts or budget[0]
-        maxiter = maxiter or budget[1]
-    else:
-        restarts = restarts or 8
-        maxiter = maxiter or (2000 if method == "bfgs" else 20000)
     inits = [] if init is None else list(init) if isinstance(init, (list, tuple)) else [init]
+    # One BLAS thread: the matrices are small, and threads only add contention
+    # (benchmarks/RESULTS.md, "Scaling").
+    with threadpool_limits(limits=1, user_api="blas"):
+        if plants is not None:
+            return _closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
+                                restarts=restarts, weights=weights, z_max=z_max,
+                                gain_penalty=gain_penalty, inits=inits, progress=progress,
+                                max_memory=max_memory, sign=1 if sign is None else sign)
+        return _open_loop(targets, N, method=method, seed=seed, maxiter=maxiter,
+                          restarts=restarts, weights=weights, z_max=z_max,
+                          gain_penalty=gain_penalty, inits=inits, progress=progress,
+                          max_memory=max_memory, start_time=start_time)
+
+
+def _closed_loop(targets, plants, N, *, seed, maxiter, restarts, weights, z_max, gain_penalty,
+                 inits, progress, max_memory, sign) -> FitResult:
+    """``fit(..., plants=...)``: :func:`~mtcontrol.fitting.closed_loop.fit_closed_loop`,
+    after the memory guard of its open-loop stage (a lower bound of the whole fit's)."""
+    M, m, p = len(targets), targets[0].m, targets[0].p
+    check_fit_memory([t.n for t in targets], N, m, p,
+                     (restarts or closed_loop_budget(M, N, m, p)[0]) + len(inits),
+                     DEFAULT_METHOD, max_memory)
+    penalty = {} if gain_penalty is None else {"gain_penalty": gain_penalty}
+    return fit_closed_loop(targets, plants, N, seed=seed, maxiter=maxiter,
+                           restarts=restarts, weights=weights, z_max=z_max,
+                           init=inits or None, progress=progress, sign=sign, **penalty)
+
+
+def _open_loop(targets, N, *, method, seed, maxiter, restarts, weights, z_max, gain_penalty,
+               inits, progress, max_memory, start_time) -> FitResult:
+    """The open-loop fit: the method's budget and starts, its run (one private function
+    per method, :data:`_METHODS`), the best run in the balanced gauge."""
+    budget, make_starts, run_method = _METHODS[method]
+    default_restarts, default_maxiter = budget(len(targets), N)
+    restarts = restarts or default_restarts
+    maxiter = maxiter or default_maxiter
     check_fit_memory([t.n for t in targets], N, targets[0].m, targets[0].p,
                      restarts + len(inits), method, max_memory)
     status(progress, f"fit: preparing {len(targets)} targets and {restarts} starts (N = {N})")
     objective = MultiTaskObjective(targets, N, weights=weights, z_max=z_max,
                                    gain_penalty=gain_penalty or 0.0)
     rng = np.random.default_rng(seed)
-    if method == "multistart":
-        x0 = multistart_starts(objective, restarts, rng)
-    else:
-        x0 = random_starts(objective, restarts, rng)
+    x0 = make_starts(objective, restarts, rng)
     if inits:
         extra = np.vstack([initial_point(objective, i)[None] for i in inits])
         nonfinite = np.flatnonzero(~np.all(np.isfinite(extra), axis=1))
@@ -226,21 +243,9 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
         x0 = np.vstack([x0, extra])
 
     info = {"restarts": restarts, "maxiter": maxiter}
-    # One BLAS thread: the matrices are small, and threads only add contention (measured
-    # on a loaded 2-core machine: 29-64 s against 2.8 s for one (M, N) = (10, 8) fit).
-    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback, \
-            threadpool_limits(limits=1, user_api="blas"):
-        if method == "multistart":
-            run, x_best_all, info["schedule"] = run_multistart(objective, x0, maxiter,
-                                                               callback=callback)
-        elif method == "bfgs":
-            run = batch_bfgs(objective, x0, maxiter=maxiter, callback=callback)
-            x_best_all = run.x
-        else:
-            view = PaperCoordinates(objective)
-            run = batch_gradient_descent(view, view.to_paper(x0), maxiter=maxiter,
-                                         callback=callback)
-            x_best_all = view.from_paper(run.x)
+    with progress_callback(progress, f"fit N={N} M={objective.M}", maxiter) as callback:
+        run, x_best_all, extra_info = run_method(objective, x0, maxiter, callback)
+    info.update(extra_info)
     best = int(np.argmin(run.cost))
     info["restart_costs"] = run.cost.tolist()
     if objective.gain_penalty:
@@ -258,3 +263,34 @@ def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=Non
                                       reason=run.reason[best])
     warn_unconverged(result)
     return result
+
+
+def _run_multistart(objective, x0, maxiter, callback):
+    """``"multistart"``: one batched trust-region run pruned by successive halving
+    (:func:`~mtcontrol.fitting.starts.run_multistart`)."""
+    run, x, schedule = run_multistart(objective, x0, maxiter, callback=callback)
+    return run, x, {"schedule": schedule}
+
+
+def _run_bfgs(objective, x0, maxiter, callback):
+    """``"bfgs"``: batched BFGS from every start
+    (:func:`~mtcontrol.optimize.drivers.batch_bfgs`)."""
+    run = batch_bfgs(objective, x0, maxiter=maxiter, callback=callback)
+    return run, run.x, {}
+
+
+def _run_paper_gd(objective, x0, maxiter, callback):
+    """``"paper-gd"``: gradient descent in the paper's coordinates (:class:`PaperCoordinates`)."""
+    view = PaperCoordinates(objective)
+    run = batch_gradient_descent(view, view.to_paper(x0), maxiter=maxiter, callback=callback)
+    return run, view.from_paper(run.x), {}
+
+
+#: Per method of :data:`~mtcontrol._defaults.METHODS`: its default ``(restarts,
+#: maxiter)`` for ``(M, N)``, its starts ``(objective, restarts, rng) -> (K, P)`` and its
+#: run ``(objective, x0, maxiter, callback) -> (BatchResult, final points, info)``.
+_METHODS = {
+    "multistart": (default_budget, multistart_starts, _run_multistart),
+    "bfgs": (lambda M, N: (8, 2000), random_starts, _run_bfgs),
+    "paper-gd": (lambda M, N: (8, 20000), random_starts, _run_paper_gd),
+}

@@ -28,6 +28,7 @@ and judges them (:func:`loop_errors`, :func:`check_desired_loops`); their poles 
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import NamedTuple
 
 import control
 import numpy as np
@@ -36,12 +37,12 @@ import scipy.linalg
 from .._validation import check_sign, convention
 from ..exceptions import InvalidInputError
 from ..h2 import gramian, h2_error
-from ..lti import spectral_abscissa
+from ..lti import hurwitz, is_hurwitz, spectral_abscissa
 from .controller import NeuralController
 from .targets import Plant, Target, as_plant
 
 __all__ = ["as_plants", "as_controller", "loop_matrices", "feedback_loop", "neural_loop",
-           "loops", "loop_errors", "dynamic_range_estimate", "conditioning", "signed",
+           "loops", "LoopPair", "loop_errors", "dynamic_range_estimate", "conditioning", "signed",
            "result_sign", "positive", "with_sign", "check_desired_loops", "LINEAR_EXCURSION",
            "ACCURACY"]
 
@@ -267,7 +268,7 @@ def check_desired_loops(plants, controllers, sign=1) -> None:
     for i, (P, K) in enumerate(zip(plants, controllers)):
         A, B, C = signed(K, sign)
         alpha = _abscissa(loop_matrices(P, A, B, C)[0])
-        if alpha < 0:
+        if hurwitz(alpha):
             continue
         other = _abscissa(loop_matrices(P, A, B, -C)[0])
         hint = (f"; with {convention(-sign)} it is stable (largest pole real part "
@@ -319,35 +320,48 @@ def neural_loop(plant, neural: NeuralController, d=None, *, D=None,
     return feedback_loop(plant, Target(A_L, neural.B, neural.C), name=name, sign=sign)
 
 
-def loops(result, plants, *, desired=True, sign=None) -> list:
-    """The desired and the linearized neural loops of a fit
-    (:class:`~mtcontrol.fitting.results.FitResult`).
+class LoopPair(NamedTuple):
+    """One task's two closed loops (:func:`loops`), a named tuple.
+
+    Attributes
+    ----------
+    desired : control.StateSpace
+        The plant with the task's desired controller.
+    neural : control.StateSpace
+        The plant with the linearized network of the task.
+    """
+
+    desired: control.StateSpace
+    neural: control.StateSpace
+
+
+def loops(result, plants, *, sign=None) -> list:
+    """The desired and the linearized neural loop of every task of a fit.
 
     Parameters
     ----------
     result : FitResult
-        A fit; its targets are the desired controllers.
+        A fit (:class:`~mtcontrol.fitting.results.FitResult`); its targets are the
+        desired controllers.
     plants : sequence or dict of control.StateSpace or (A, B, C)
         One plant per task.
-    desired : bool
-        Also return each desired loop.
     sign : {1, -1}, optional
         The loop convention (default: the one the fit recorded, :func:`result_sign`).
 
     Returns
     -------
-    list of (control.StateSpace, control.StateSpace) if ``desired`` else list of
-    control.StateSpace
-        Per task ``(desired loop, linearized neural loop)``.
+    list of LoopPair
+        Per task ``(desired, neural)``: ``for desired, neural in loops(...)`` or
+        ``[pair.neural for pair in loops(...)]``.
     """
     sign = result_sign(result, sign)
     plants = as_plants(plants, result.M)
     c = result.controller
     out = []
     for i, (P, t) in enumerate(zip(plants, result.targets)):
-        lin = neural_loop(P, c, D=result.D[i], name=f"neural_loop[{i}]", sign=sign)
-        out.append((feedback_loop(P, t, name=f"desired_loop[{i}]", sign=sign), lin)
-                   if desired else lin)
+        out.append(LoopPair(feedback_loop(P, t, name=f"desired_loop[{i}]", sign=sign),
+                            neural_loop(P, c, D=result.D[i], name=f"neural_loop[{i}]",
+                                        sign=sign)))
     return out
 
 
@@ -387,7 +401,7 @@ def loop_errors(result, plants, *, sign=None) -> dict:
         alpha = spectral_abscissa(neural)
         abscissa.append(alpha)
         first = gramian(*(np.asarray(M, dtype=float) for M in (desired.A, desired.B, desired.C)))
-        if alpha >= 0:
+        if not hurwitz(alpha):
             errors.append(np.inf)
             relative.append(np.inf)
             continue
@@ -396,7 +410,7 @@ def loop_errors(result, plants, *, sign=None) -> dict:
         errors.append(max(e.value, 0.0))
         relative.append(max(e.value, 0.0) / first.h2)
     return {"errors": errors, "relative_errors": relative, "abscissa": abscissa,
-            "stable": bool(np.all(np.array(abscissa) < 0))}
+            "stable": bool(np.all(hurwitz(abscissa)))}
 
 
 def _loop_peaks(plant, neural: NeuralController, D, T, sign=1):
@@ -405,7 +419,7 @@ def _loop_peaks(plant, neural: NeuralController, D, T, sign=1):
     of ``y`` per unit perturbation of each controller state (N,); None if unstable."""
     loop = neural_loop(plant, neural, D=np.asarray(D, dtype=float), sign=sign)
     A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
-    if spectral_abscissa(loop) >= 0:
+    if not is_hurwitz(loop):
         return None
     n_p, N = A.shape[0] - neural.N, neural.N
     E = scipy.linalg.expm(A * (T[1] - T[0]))

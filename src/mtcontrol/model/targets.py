@@ -22,6 +22,7 @@ from .._defaults import HURWITZ_MARGIN
 from .._validation import check_positive_int, check_seed
 from ..exceptions import InvalidInputError
 from ..h2 import h2_squared
+from ..lti import hurwitz
 
 __all__ = [
     "Target",
@@ -191,12 +192,12 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
         return Target(A, B, C)
     eigs = np.linalg.eigvals(A)
     worst = eigs[np.argmax(eigs.real)]
-    if worst.real >= 0:
+    if not hurwitz(worst.real) and worst.real >= 0:
         raise InvalidInputError(
             f"{label} is not stable: eigenvalue {worst:.6g} has real part >= 0 "
             "(its H2 norm is infinite)"
             )
-    if worst.real >= -HURWITZ_MARGIN:
+    if not hurwitz(worst.real):
         # The same margin as for the controller's linearizations: a pole this close to
         # the imaginary axis makes the H2 norm a matter of rounding.
         raise InvalidInputError(

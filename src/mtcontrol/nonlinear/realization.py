@@ -34,7 +34,7 @@ import scipy.linalg
 from .._defaults import DEFAULT_OUTPUT
 from .._validation import check_index, check_positive_float, check_positive_int, check_times
 from ..exceptions import InvalidInputError
-from ..lti import impulse_response, spectral_abscissa, time_grid
+from ..lti import impulse_response, is_hurwitz, time_grid
 from ..model.feedback import (
     as_plants,
     check_desired_loops,
@@ -232,10 +232,10 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
     M = result.M
     out = {k: np.zeros(M) for k in ("impulse", "output_peak", "state_output")}
     out["error"] = np.full(M, math.inf)
-    for i, lin in enumerate(loops(result, P, desired=False)):
+    for i, (_, lin) in enumerate(loops(result, P)):
         n_p = P[i].A.shape[0]
         out["state_output"][i] = _state_output(lin, n_p, T)
-        if spectral_abscissa(lin) >= 0:
+        if not is_hurwitz(lin):
             continue
         y_l = impulse_response(lin, T, input=input)[:, 0]
         gain = pre_activation_peak(P[i], result.controller, result.D[i], T, input=input)

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.linalg
 
 from .._validation import check_index, check_positive_float, check_positive_int, check_sign
-from ..lti import impulse_response, spectral_abscissa
+from ..lti import impulse_response, is_hurwitz
 from ..model.discrete import DiscreteController
 from ..model.feedback import as_plants, feedback_loop, neural_loop, result_sign
 
@@ -221,7 +221,7 @@ def state_digits(result, plants, *, output=0.05, controllers=None, dt=1e-3, t_en
     levels = np.arange(3, 17)
     out = np.full(result.M, np.inf)
     for i, Pi in enumerate(P):
-        if spectral_abscissa(neural_loop(Pi, c, D=result.D[i], sign=sign)) >= 0:
+        if not is_hurwitz(neural_loop(Pi, c, D=result.D[i], sign=sign)):
             continue
         dev = loop_deviation(result, Pi, i, network, impulses[i], t_end, input=input,
                              digits=levels, sign=sign)

@@ -60,7 +60,7 @@ from .._validation import check_choice, check_index, check_positive_float, check
 from ..activation import sigmoid, softplus, softplus_increment
 from ..exceptions import InvalidInputError, UnsafeSwitchWarning
 from ..h2 import balancing_exponents, scale_realization
-from ..lti import spectral_abscissa
+from ..lti import hurwitz, is_hurwitz, spectral_abscissa
 from ..model.controller import NeuralController
 from ..model.feedback import (
     as_controller,
@@ -154,7 +154,7 @@ def slow_ramp_time(result, plant, i, j, *, points=PATH_POINTS, sign=None) -> flo
     Ps = []
     for lam in lams:
         A = np.asarray(neural_loop(plant, c, D=sigmoid(z[i] + lam * (z[j] - z[i]))).A)
-        if np.linalg.eigvals(A).real.max() >= 0:
+        if not is_hurwitz(A):
             return np.inf
         Ps.append(scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(A.shape[0])))
     rate = max(np.linalg.norm(b - a, 2) for a, b in zip(Ps[:-1], Ps[1:])) * (points - 1)
@@ -374,11 +374,11 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
         i = tasks[k - 1] if k else None
         alpha = spectral_abscissa(neural_loop(P[j], c, D=result.D[j]))
         excursion = (float(impulse * pre_activation_peak(P[j], c, result.D[j], T, input=input))
-                     if alpha < 0 and impulse else 0.0)
+                     if hurwitz(alpha) and impulse else 0.0)
         common = []
-        if alpha >= 0:
+        if not hurwitz(alpha):
             common.append(f"the loop of task {j} is unstable (max Re = {alpha:+.3g})")
-        if ranges is not None and alpha < 0 and impulse > ranges.impulse[j]:
+        if ranges is not None and hurwitz(alpha) and impulse > ranges.impulse[j]:
             common.append(f"the impulse {impulse:.3g} exceeds task {j}'s linear range "
                           f"{ranges.impulse[j]:.3g} (within {ranges.tol:g} of linear)")
         elif ranges is None and excursion > EXCURSION:
@@ -397,7 +397,7 @@ def transition_risks(result, plants, tasks, *, impulse=0.0, input=0, ranges=None
                     f"the state kept from task {i} sits {row['kick_excursion']:.3g} "
                     f"(pre-activation units) from task {j}'s equilibrium: the command jumps "
                     f"by {row['command_step']:.3g}")
-            if row["path_abscissa"] >= 0:
+            if not hurwitz(row["path_abscissa"]):
                 for mechanism in BIAS_ONLY:
                     row["unsafe"][mechanism].append(
                         f"on the way from task {i}'s gains to task {j}'s the frozen loops "

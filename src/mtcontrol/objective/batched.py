@@ -12,11 +12,12 @@ import warnings
 
 import numpy as np
 
-from .._defaults import CHUNK_ENTRIES, HURWITZ_MARGIN, Z_MAX
+from .._defaults import CHUNK_ENTRIES, Z_MAX
 from .._validation import check_gain_penalty
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
 from ..h2 import h2_error
+from ..lti import hurwitz
 from ..model.targets import as_targets
 from .coordinates import CoordinateViews, NetworkCoordinates
 from .modal import (
@@ -161,7 +162,7 @@ class MultiTaskObjective(CoordinateViews):
         A_L = D[..., :, None] * W[:, None]                         # (K, M, N, N)
         A_L.reshape(A_L.shape[:-2] + (N * N,))[..., ::N + 1] -= 1.0  # the diagonal
         lam, V, Vinv, cond = eig_with_inverse(A_L)
-        feasible = finite & np.all(lam.real.max(axis=-1) < -HURWITZ_MARGIN, axis=1)
+        feasible = finite & np.all(hurwitz(lam.real.max(axis=-1)), axis=1)
         S12, S22, G, dB, dC, size = self._all_terms(feasible, lam, V, Vinv, B, C)
         task = self._h2 - 2.0 * S12 + S22
         # A task whose value fails the error estimate, or is inconsistent, is recomputed

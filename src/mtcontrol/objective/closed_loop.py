@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .._defaults import HURWITZ_MARGIN, Z_MAX
+from .._defaults import Z_MAX
 from .._validation import check_gain_penalty
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
 from ..h2 import balancing_exponents, gramian, h2_error, scale_realization
+from ..lti import hurwitz, is_hurwitz
 from ..model.feedback import as_plants, loop_matrices
 from ..model.targets import as_targets
 from .coordinates import CoordinateViews, NetworkCoordinates
@@ -239,7 +240,7 @@ class ClosedLoopObjective(CoordinateViews):
         errors, bounds = np.full(self.M, np.inf), np.full(self.M, np.inf)
         for i, A in enumerate(self.neuralloop_matrices(theta)):
             A = A[0] - self.shift * np.eye(A.shape[-1])
-            if np.linalg.eigvals(A).real.max() >= -HURWITZ_MARGIN:
+            if not is_hurwitz(A):
                 continue
             g = next(g for g in self._groups if i in g.tasks)
             j = int(np.flatnonzero(g.tasks == i)[0])
@@ -275,12 +276,12 @@ class ClosedLoopObjective(CoordinateViews):
         K, N, M = thetas.shape[0], self.N, self.M
         finite = np.all(np.isfinite(thetas), axis=1)
         W, B, C, z, D, A_L = self._network(np.where(finite[:, None], thetas, 0.0))
-        feasible = finite & np.all(np.linalg.eigvals(A_L).real.max(-1) < -HURWITZ_MARGIN, 1)
+        feasible = finite & np.all(hurwitz(np.linalg.eigvals(A_L).real.max(-1)), 1)
         loops = []
         for g in self._groups:
             A_n = self._group_loops(g, W, B, C, A_L)
             alpha = np.linalg.eigvals(A_n).real.max(-1)
-            feasible &= np.all(alpha < self.shift - HURWITZ_MARGIN, axis=1)
+            feasible &= np.all(hurwitz(alpha, self.shift), axis=1)
             loops.append(A_n)
         task = np.full((K, M), np.inf)
         extra = np.zeros(K)

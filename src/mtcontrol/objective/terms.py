@@ -8,9 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._defaults import HURWITZ_MARGIN
 from ..exceptions import InvalidInputError, NotHurwitzError
 from ..h2 import Gramian, gramian, h2_error
+from ..lti import hurwitz
 
 __all__ = ["PreparedTarget", "is_prepared", "prepare_targets", "resolve_weights",
            "check_parameters", "task_terms", "linearizations", "CostEvaluation",
@@ -117,7 +117,7 @@ def linearizations(W, D):
     for i, A in enumerate(A_L):
         eig = np.linalg.eigvals(A)
         worst = eig[np.argmax(eig.real)]
-        if worst.real >= -HURWITZ_MARGIN:
+        if not hurwitz(worst.real):
             raise NotHurwitzError(
                 f"linearization {i} (-I + D_{i} W) is not Hurwitz: eigenvalue {worst:.6g}; "
                 "its H2 error is infinite"

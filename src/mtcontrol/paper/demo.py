@@ -43,7 +43,7 @@ from .._defaults import DEFAULT_OUTPUT
 from .._serialize import atomic_write_text, check_output_dir, dumps
 from ..fitting.closed_loop import fit_closed_loop
 from ..fitting.dispatch import fit
-from ..lti import impulse_response
+from ..lti import hurwitz, impulse_response
 from ..model.feedback import feedback_loop, loop_errors, loops
 from ..model.targets import h2_norm_squared
 from ..nonlinear.realization import linear_range, realize
@@ -238,7 +238,7 @@ def evaluate(result, plants, names, T, delta, *, ranges=None):
     for i, (name, (desired, neural)) in enumerate(zip(names, loops(result, plants))):
         y_d = impulse_response(desired, T)[:, 0]
         y_l = impulse_response(neural, T)[:, 0]
-        stable = errs["abscissa"][i] < 0
+        stable = hurwitz(errs["abscissa"][i])
         size = float(ranges.impulse[i])
         if not size > 0:        # an unstable loop: one impulse moving z by about delta
             gain = pre_activation_peak(plants[i], c, result.D[i], T)
