@@ -67,6 +67,18 @@ def test_api_summaries_end_where_their_sentence_ends(name, obj):
     assert not re.search(r"\b(eq|Eq|Fig|Figs|Sec|Thm|cf|resp|approx)\.$", summary), summary
 
 
+@pytest.mark.parametrize("name, obj", summarized(), ids=[n for n, _ in summarized()])
+def test_api_summaries_are_one_line(name, obj):
+    # The first paragraph of a docstring is its summary: one line, as python-control's
+    # (the rest of the docstring says the details; measurements are in
+    # benchmarks/RESULTS.md, not here).
+    doc = inspect.getdoc(obj) or ""
+    if not doc:
+        return
+    summary = doc.split("\n\n")[0]
+    assert "\n" not in summary, summary
+
+
 def rst_code_lines(path):
     """``(line number, text)`` of every line of the code blocks of an rst page: literal
     blocks (after ``::``), ``code-block`` directives and the lines ``literalinclude``

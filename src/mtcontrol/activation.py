@@ -81,7 +81,8 @@ def softplus_inverse(y) -> np.ndarray:
 
 
 def softplus_increment(z, s, sigmoid_z=None, softplus_z=None) -> np.ndarray:
-    """``phi(z + s) - phi(z)`` without cancellation for small ``s``:
+    """``phi(z + s) - phi(z)`` without cancellation for small ``s``.
+
     ``log1p(sigmoid(z) expm1(s))`` where ``|s| <= 1``, the plain difference elsewhere.
 
     Parameters

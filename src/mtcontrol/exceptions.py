@@ -46,5 +46,8 @@ class ConvergenceWarning(UserWarning):
 
 
 class UnsafeSwitchWarning(UserWarning):
-    """A requested task switch is known to take the nonlinear loop out of the range in
-    which it behaves like its linearizations (:func:`mtcontrol.simulate_switching`)."""
+    """A requested task switch is known to be unsafe.
+
+    A requested task switch is known to take the nonlinear loop out of the range in
+    which it behaves like its linearizations (:func:`mtcontrol.simulate_switching`).
+    """

@@ -41,7 +41,9 @@ _EPS = np.finfo(float).eps
 
 
 def h2_squared(A, B, C, *, solver="scipy") -> float:
-    """``||(A, B, C)||_H2^2 = tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for
+    """The squared H2 norm of ``(A, B, C)``, accurate on any realization.
+
+    ``||(A, B, C)||_H2^2 = tr(C P C^T)`` for a Hurwitz ``A`` (no validation: for
     internal realizations), accurate to about 1e-14 relative (:func:`gramian`).
     """
     return gramian(A, B, C, solver=solver).h2
@@ -132,7 +134,9 @@ def _balancing_weights(A, B, C):
 
 
 def balancing_exponents(A, B, C) -> np.ndarray:
-    """Integer exponents ``e`` of the diagonal similarity ``T = diag(2^e)`` that
+    """Exponents of the power-of-2 similarity that balances a system.
+
+    Integer exponents ``e`` of the diagonal similarity ``T = diag(2^e)`` that
     balances ``(A, B, C)``; leading dimensions are a batch.
 
     ``T`` minimizes the Frobenius norm of the realization ``(T^-1 A T, T^-1 B, C T)``,

@@ -1,4 +1,6 @@
-"""Theorem 4 of the paper: a lower bound on the peak impulse-response error
+"""Theorem 4: a lower bound on the peak impulse-response error ``J_2``.
+
+Theorem 4 of the paper: a lower bound on the peak impulse-response error
 ``J_2``, and ``J_2`` of a controller.
 """
 

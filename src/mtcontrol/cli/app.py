@@ -1,7 +1,10 @@
-"""The ``mtcontrol`` command line proper (:func:`mtcontrol.__main__.main` imports it for
+"""The ``mtcontrol`` command line proper: parse, dispatch, report errors.
+
+The ``mtcontrol`` command line proper (:func:`mtcontrol.__main__.main` imports it for
 every command but ``--version``).  Each subcommand lives in its own module of this
 package and exposes ``register(subparsers)``; :data:`MODULES` lists them in the order
-``mtcontrol --help`` shows them."""
+``mtcontrol --help`` shows them.
+"""
 
 from __future__ import annotations
 
@@ -54,8 +57,8 @@ def main(argv=None) -> int:
     with interruptions(exiting=argv is None), _one_line_warnings(args.command):
         try:
             check_current_directory()
-            # The matrices are tiny: threaded BLAS only adds contention (measured 5 s
-            # against 60-100 s for one fit on a loaded 2-core machine).
+            # The matrices are tiny: threaded BLAS only adds contention
+            # (benchmarks/RESULTS.md, "Scaling").
             with threadpool_limits(limits=1, user_api="blas"):
                 code = int(args.func(args) or 0)
             flush_stdout()

@@ -66,11 +66,10 @@ __all__ = ["fit_family", "family_members", "interpolated_design", "loop_comparis
            "POLISH_STAGE_ITER", "DEPARTURE_GUARD", "FAMILY_VERIFIED"]
 
 #: The conditioning weight the family search runs with (the closed-loop fit's is
-#: :data:`mtcontrol._defaults.SEARCH_GAIN_PENALTY`, 1e-5).  Measured on the three
-#: families of ``benchmarks/family.py`` over weights 1e-5 to 0: at 1e-5 the
-#: mass-spring-damper family ends at median loop errors of 5e-6 (ten times those of
-#: LQG interpolation) and two seeds of four on a degenerate point; at 0 the networks
-#: grow to ``||W|| ~ 1e7``; 1e-8 gave the lowest errors with ``||W||`` of 1e2-1e3.
+#: :data:`mtcontrol._defaults.SEARCH_GAIN_PENALTY`): on the three families of
+#: ``benchmarks/family.py`` the closed-loop fit's weight leaves the mass-spring-damper
+#: family above LQG interpolation, no weight lets the networks grow huge, and this one
+#: gave the lowest errors with moderate networks (``benchmarks/RESULTS.md``).
 SEARCH_GAIN_PENALTY = 1e-8
 
 #: Collocation points per interval between consecutive training members (where the
@@ -85,23 +84,23 @@ CHECK_POINTS = 16
 FAMILY_BUDGET = (32, 400, 300)
 
 #: How many refined candidates are polished and verified (the closed-loop fit's
-#: :data:`~mtcontrol.fitting.closed_loop.VERIFIED` is 4): with the departure guard setting
-#: some aside, four left the mass-spring-damper family's seed 1 at a median loop error
-#: of 9.9e-7, above LQG interpolation's 6.2e-7; eight give 4.5e-7 (``benchmarks/family.py``).
+#: :data:`~mtcontrol.fitting.closed_loop.VERIFIED`): with the departure guard setting
+#: some aside, four left a mass-spring-damper seed above LQG interpolation's median
+#: loop error, eight below it (``benchmarks/family.py``, ``benchmarks/RESULTS.md``).
 FAMILY_VERIFIED = 8
 
 #: Trust-region iterations of each intermediate polishing stage (the closed-loop fit
-#: runs :data:`~mtcontrol.fitting.closed_loop.POLISH_ITER`): measured on the three families,
-#: half of them reach the same loop errors in two thirds of the time.
+#: runs :data:`~mtcontrol.fitting.closed_loop.POLISH_ITER`): on the three families
+#: fewer of them reach the same loop errors in less time (``benchmarks/RESULTS.md``).
 POLISH_STAGE_ITER = 150
 
 #: A polished candidate whose loops depart from those of the interpolated training
 #: designs (at the collocation parameters) by more than this many times the least
 #: departing candidate's is not chosen, whatever its training error: it matches the
 #: members through a slow mode that it hides from them, and departs from every design
-#: between them (measured on the pendulum family: a candidate with a quarter of the
-#: others' training error and 50 times their error between the members, its loops' slowest
-#: pole at 0.66 of the designs' while theirs is within 5 %).
+#: between them (seen on the pendulum family: a candidate with a fraction of the others'
+#: training error and many times their error between the members,
+#: ``benchmarks/RESULTS.md``).
 DEPARTURE_GUARD = 4.0
 
 

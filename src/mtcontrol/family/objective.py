@@ -114,7 +114,9 @@ class Schedule:
         return np.stack(columns, axis=-1) * (2.0 / (self.hi - self.lo))
 
     def fit(self, thetas, zetas) -> np.ndarray:
-        """The coefficients (size, N) whose schedule is closest to ``zetas`` (K, N) at
+        """The coefficients whose schedule is closest to ``zetas``.
+
+        The coefficients (size, N) whose schedule is closest to ``zetas`` (K, N) at
         ``thetas`` in the least-squares sense (exact when ``K <= size``).
 
         Parameters
@@ -133,7 +135,9 @@ class Schedule:
 
 
 def lyapunov_trace(A):
-    """``tr P`` and ``Q P`` for a batch of Hurwitz matrices ``A`` (..., n, n), where
+    """``tr P`` and ``Q P`` for a batch of Hurwitz matrices.
+
+    ``tr P`` and ``Q P`` for a batch of Hurwitz matrices ``A`` (..., n, n), where
     ``A P + P A^T = -I`` and ``A^T Q + Q A = -I``; ``d tr P / dA = 2 Q P``.
 
     In the eigenbasis ``A = V diag(lam) V^-1``: ``P = V X V^T``, ``X = -(V^-1 V^-T) /
@@ -215,8 +219,11 @@ class CollocationLoops:
         return len(self.plants)
 
     def matrices(self, W, B, C, z):
-        """``A_n`` by groups: a list of ``(indices, A_n (K, g, n, n))``, for the network
-        ``W`` (K, N, N), ``B``, ``C`` and the pre-activations ``z`` (K, J, N)."""
+        """The collocation loops' ``A_n``, by groups.
+
+        ``A_n`` by groups: a list of ``(indices, A_n (K, g, n, n))``, for the network
+        ``W`` (K, N, N), ``B``, ``C`` and the pre-activations ``z`` (K, J, N).
+        """
         D = sigmoid(z)
         A_L = -np.eye(self.N) + D[..., :, None] * W[:, None]
         out = []
@@ -236,8 +243,11 @@ class CollocationLoops:
         return out
 
     def barrier(self, W, B, C, z, shift):
-        """``sum_j tr P_j`` (K,) and its gradients in ``W``, ``B``, ``C`` and the gains
-        ``D`` (K, J, N), for loops all of whose poles lie left of ``shift``."""
+        """The barrier ``sum_j tr P_j`` and its gradients.
+
+        ``sum_j tr P_j`` (K,) and its gradients in ``W``, ``B``, ``C`` and the gains
+        ``D`` (K, J, N), for loops all of whose poles lie left of ``shift``.
+        """
         K, N = W.shape[0], self.N
         D = sigmoid(z)
         value = np.zeros(K)
@@ -336,8 +346,11 @@ class ScheduledObjective:
         return np.concatenate([network, zeta.reshape(zeta.shape[:-2] + (-1,))], axis=-1)
 
     def from_base(self, thetas):
-        """Parameter vectors whose schedule is the least-squares fit of the base's
-        ``zeta`` (exact for a base vector that came from :meth:`to_base`)."""
+        """Parameter vectors from vectors of the base objective.
+
+        Parameter vectors whose schedule is the least-squares fit of the base's
+        ``zeta`` (exact for a base vector that came from :meth:`to_base`).
+        """
         thetas = np.asarray(thetas, dtype=float)
         network = thetas[..., :self.shared]
         zeta = thetas[..., self.shared:].reshape(thetas.shape[:-1] + (self.M, self.N))
@@ -345,8 +358,11 @@ class ScheduledObjective:
         return self.join(network, np.einsum("ki,...in->...kn", pinv, zeta))
 
     def network(self, X, basis):
-        """``W``, ``B``, ``C`` and the scheduled ``z`` (K, len(basis), N) at the
-        parameters whose basis rows are ``basis``."""
+        """``W``, ``B``, ``C`` and the scheduled ``z`` at given parameters.
+
+        ``W``, ``B``, ``C`` and the scheduled ``z`` (K, len(basis), N) at the
+        parameters whose basis rows are ``basis``.
+        """
         network, c = self.split(np.atleast_2d(X))
         zeta = np.einsum("jk,...kn->...jn", basis, c)
         W, B, C, _ = self.coordinates.unpack(
@@ -354,8 +370,11 @@ class ScheduledObjective:
         return W, B, C, self.coordinates.z_from_zeta(zeta), zeta
 
     def evaluate(self, X):
-        """Costs (K,) and gradients (K, P) (a single vector gives a scalar and a vector);
-        ``inf`` and ``nan`` where infeasible."""
+        """Costs and gradients for a batch of parameter vectors.
+
+        Costs (K,) and gradients (K, P) (a single vector gives a scalar and a vector);
+        ``inf`` and ``nan`` where infeasible.
+        """
         X = np.asarray(X, dtype=float)
         single = X.ndim == 1
         X = np.atleast_2d(X)
@@ -401,8 +420,11 @@ class ScheduledObjective:
 
     # -- what the closed-loop search uses --------------------------------------------------
     def normalize(self, X):
-        """The balanced gauge of the network; the schedule is kept (the gauge commutes
-        with the gains)."""
+        """The balanced gauge of the network, the schedule kept.
+
+        The balanced gauge of the network; the schedule is kept (the gauge commutes
+        with the gains).
+        """
         network, c = self.split(X)
         base = np.concatenate([network, np.zeros(network.shape[:-1] + (self.M * self.N,))],
                               axis=-1)
@@ -410,8 +432,11 @@ class ScheduledObjective:
         return self.join(balanced[..., :self.shared], c)
 
     def abscissae(self, X) -> np.ndarray:
-        """Largest pole real part of every training loop, then every collocation loop:
-        (K, M + J)."""
+        """Largest pole real part of every training and collocation loop.
+
+        Largest pole real part of every training loop, then every collocation loop:
+        (K, M + J).
+        """
         X = np.atleast_2d(X)
         alpha = self.base.abscissae(self.to_base(X))
         if self.collocation is None:
@@ -420,8 +445,11 @@ class ScheduledObjective:
         return np.hstack([alpha, self.collocation.abscissae(W, B, C, z)])
 
     def with_shift(self, shift, barrier=0.0) -> ScheduledObjective:
-        """The same objective with the training and collocation loops shifted by
-        ``shift`` and both barriers weighted by ``barrier``."""
+        """The same objective with shifted loops and weighted barriers.
+
+        The same objective with the training and collocation loops shifted by
+        ``shift`` and both barriers weighted by ``barrier``.
+        """
         other = copy.copy(self)
         other.base = self.base.with_shift(shift, barrier)
         other.shift, other.barrier = float(shift), float(barrier)
@@ -434,15 +462,21 @@ class ScheduledObjective:
         return other
 
     def with_collocation_barrier(self, barrier) -> ScheduledObjective:
-        """The same objective with another weight of the collocation loops' barrier
-        (the training loops' is the base's)."""
+        """The same objective with another collocation barrier weight.
+
+        The same objective with another weight of the collocation loops' barrier
+        (the training loops' is the base's).
+        """
         other = copy.copy(self)
         other.barrier = float(barrier)
         return other
 
     def accurate_cost(self, X) -> float:
-        """The base's :meth:`accurate_cost` at one parameter vector, ``inf`` unless every
-        collocation loop is stable."""
+        """The accurate cost, ``inf`` unless every collocation loop is stable.
+
+        The base's :meth:`accurate_cost` at one parameter vector, ``inf`` unless every
+        collocation loop is stable.
+        """
         if self.collocation is not None:
             W, B, C, z, _ = self.network(X, self.collocation.basis)
             if not np.all(hurwitz(self.collocation.abscissae(W, B, C, z))):

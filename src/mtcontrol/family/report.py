@@ -49,7 +49,9 @@ def _summary(rows):
 
 
 def family_report(result: FamilyResult, plant_of, thetas, *, controller_of=None) -> dict:
-    """Stability and loop error of the scheduled network and of the gain-scheduling
+    """Judge a family fit on a dense sweep against gain scheduling.
+
+    Stability and loop error of the scheduled network and of the gain-scheduling
     baselines at every parameter of a sweep (module docstring).
 
     Parameters

@@ -33,7 +33,9 @@ __all__ = ["FamilyResult", "FamilyMember"]
 
 @dataclass(frozen=True)
 class FamilyMember(TaskViews):
-    """The controller of one family member: the shared network at the scheduled
+    """The controller of one family member.
+
+    The shared network at the scheduled
     pre-activation.
 
     With ``z = z(theta)``: the gains ``D = sigmoid(z)``, the equilibrium
@@ -72,7 +74,9 @@ class FamilyMember(TaskViews):
                              name or "linearized")
 
     def to_nlsys(self, name=None) -> control.NonlinearIOSystem:
-        """The network with this member's bias as a ``control.NonlinearIOSystem``
+        """The network with this member's bias as a NonlinearIOSystem.
+
+        The network with this member's bias as a ``control.NonlinearIOSystem``
         (output ``C x - C x_eq``; :meth:`mtcontrol.NeuralController.to_nlsys`).
 
         Parameters
@@ -205,8 +209,11 @@ class FamilyResult:
         return FamilyMember(theta, self.controller, self.pre_activations(theta)[0])
 
     def recomputed_loop_errors(self):
-        """The training loops' squared errors on the accurate path and their error
-        estimates, (M,) arrays (``inf`` where a loop is unstable)."""
+        """The training loops' errors on the accurate path.
+
+        The training loops' squared errors on the accurate path and their error
+        estimates, (M,) arrays (``inf`` where a loop is unstable).
+        """
         objective = self._objective()
         c = self.controller
         theta = objective.pack(c.W, c.B, c.C, self.pre_activations(self.thetas))
@@ -228,10 +235,13 @@ class FamilyResult:
         return loops.abscissae(c.W[None], c.B[None], c.C[None], z[None])[0]
 
     def as_fit_result(self) -> FitResult:
-        """The training members as a :class:`~mtcontrol.fitting.results.FitResult` (``method``
+        """The training members as a FitResult.
+
+        The training members as a :class:`~mtcontrol.fitting.results.FitResult` (``method``
         ``"closed-loop"``, the schedule in ``info["family"]``), for the tools that take
         one (:func:`mtcontrol.loop_errors`, :func:`mtcontrol.linear_range`,
-        :func:`mtcontrol.simulate_switching`)."""
+        :func:`mtcontrol.simulate_switching`).
+        """
         record = MultiTaskObjective(self.targets, self.N, weights="relative", z_max=self.z_max)
         c = self.controller
         theta = record.pack(c.W, c.B, c.C, self.pre_activations(self.thetas))
@@ -242,13 +252,16 @@ class FamilyResult:
 
     # -- persistence ---------------------------------------------------------------------
     def to_dict(self) -> dict:
-        """The JSON-ready form written by :meth:`save` (format ``"mtcontrol.FamilyResult"``):
+        """The JSON-ready form written by :meth:`save`.
+
+        The JSON-ready form written by :meth:`save` (format ``"mtcontrol.FamilyResult"``):
         ``W``, ``B``, ``C``, ``schedule`` (``kind``, ``lo``, ``hi``), ``coefficients``,
         ``z_max``, the training ``thetas`` with their ``targets``, ``plants``, ``weights``
         and ``loop_errors``, the ``collocation`` parameters and ``collocation_plants``,
         the pre-activations at the training members (``pre_activation``, derived), and
         ``seed``, ``success``, ``status``, ``message``, ``nit``, ``seconds``,
-        ``history``, ``info``."""
+        ``history``, ``info``.
+        """
         c = self.controller
         systems = lambda items: [{"A": t.A, "B": t.B, "C": t.C} for t in items]  # noqa: E731
         return jsonable({
@@ -270,7 +283,9 @@ class FamilyResult:
 
     @classmethod
     def from_dict(cls, data) -> FamilyResult:
-        """The inverse of :meth:`to_dict`, trusting nothing: every field is checked for
+        """The inverse of :meth:`to_dict`, trusting nothing.
+
+        Every field is checked for
         presence, type and shape, then the training loops' errors are recomputed from the
         stored network and schedule and must match ``loop_errors``, and (unless
         ``status`` is 2) every collocation loop must be stable; errors name the field.

@@ -141,7 +141,9 @@ def parameter_path(theta, t_end):
 def simulate_family(result: FamilyResult, plant_of, theta, t_end, *, impulse=1e-3, input=0,
                     points=500, offset="trajectory", rtol=SIM_RTOL, atol=SIM_ATOL,
                     blowup=BLOWUP, method=STIFF_METHOD) -> FamilyRun:
-    """Simulate the nonlinear network in closed loop with the family member
+    """Simulate the network while the family parameter varies.
+
+    Simulate the nonlinear network in closed loop with the family member
     ``plant_of(theta(t))`` while ``theta`` varies, the bias moved along the schedule
     (module docstring: what moves with ``theta`` and what does not).
 

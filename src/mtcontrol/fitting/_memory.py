@@ -25,8 +25,8 @@ optimizers at their peak, for ``K`` starts, ``M`` targets, ``P`` parameters of w
   model and the block factorizations of a subproblem);
 * the structured start (:func:`~mtcontrol.fitting.starts.structured_starts`, the default
   method only): the balanced truncation of the parallel system of all targets, of
-  order ``sum n_i``, about 33 dense matrices of that order at its peak (measured at
-  M = 250-1000);
+  order ``sum n_i``, a few tens of dense matrices of that order at its peak
+  (``benchmarks/memory_estimate.py``);
 * BFGS: about ``2 K`` vectors per objective call and five ``P x P`` matrices per
   start (its inverse Hessian and the updates' temporaries); gradient descent one.
 

@@ -118,8 +118,11 @@ class ClosedLoopBiasObjective:
                           zetas])
 
     def evaluate(self, zetas):
-        """Costs (K,) and gradients (K, N) (a single vector gives a scalar and a
-        vector); ``inf`` and ``nan`` where infeasible."""
+        """Costs and gradients for a batch of bias vectors.
+
+        Costs (K,) and gradients (K, N) (a single vector gives a scalar and a
+        vector); ``inf`` and ``nan`` where infeasible.
+        """
         costs, grads = self.objective.evaluate(self.full(zetas))
         if np.ndim(zetas) == 1:
             return costs[0], grads[0, self._z]

@@ -1,4 +1,6 @@
-"""How long fits run: the budget tables of the fits and the successive-halving
+"""How long fits run: budget tables and successive-halving settings.
+
+How long fits run: the budget tables of the fits and the successive-halving
 settings.
 """
 
@@ -23,13 +25,12 @@ __all__ = ["BUDGETS", "budget_table", "default_budget", "halving_cuts", "SURVIVO
 #: runs pay.  The last row holds for every larger size: a fit's cost then grows with
 #: that of an iteration alone (``benchmarks/RESULTS.md``, "Scaling"; checked at sizes
 #: up to (M, N) = (1000, 128) in ``tests/test_trust_region.py``).  The rows for
-#: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded
-#: target sets so that a fit takes at most about 1/20 of the naive multistart's time
-#: (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``); the others follow them.
-#: With the settings of :func:`run_settings` this last row reaches, on 15 unseen sets
-#: each, a median cost 0.31 (10, 8) and 0.045 (5, 16) times the best of 8 naive BFGS
-#: runs in 1/32 and 1/27 of their time; cheaper budgets were measured to lose the cost
-#: faster than they save time (``benchmarks/scaling.py``, ``benchmarks/RESULTS.md``).
+#: (M, N) = (5, 2), (5, 4), (5, 6) and (8, 4) were set on seeded target sets so that a
+#: fit takes a small fraction of the naive multistart's time
+#: (``benchmarks/fit_quality.py``); the others follow them.  The last row, with the
+#: settings of :func:`run_settings`, beats the best of several naive BFGS runs in a
+#: fraction of their time, and cheaper budgets lose the cost faster than they save time
+#: (``benchmarks/scaling.py``; the figures are in ``benchmarks/RESULTS.md``).
 BUDGETS = (
     (2, None, 32, 600),
     (4, 6, 8, 600),
@@ -80,10 +81,10 @@ def halving_cuts(starts: int, N: int) -> tuple:
     iterations (:data:`~mtcontrol.optimize.drivers.EARLY_HALVING_CUTS`), else after 20 %
     (:data:`~mtcontrol.optimize.drivers.HALVING_CUTS`): many starts are cheap to screen early,
     while a few need the time to separate, and so do the genuinely different local
-    minima of ``N <= 2``.  For (8, 4), 20 starts cut early cost about what 12 to 16 cost
-    with the later cuts, and remove most of the sets where 12 starts all missed the
-    naive multistart's basin (32 benchmark sets: 90th percentile of the cost ratio 2.05
-    -> 0.92, worst 4.2 -> 1.3); for ``N <= 2`` early cuts made the median worse.
+    minima of ``N <= 2``.  For (8, 4), 20 starts cut early cost about what fewer starts
+    cost with the later cuts, and remove most of the sets where those all missed the
+    naive multistart's basin; for ``N <= 2`` early cuts made the median worse
+    (``benchmarks/RESULTS.md``).
     """
     return EARLY_HALVING_CUTS if starts > 16 and N > 2 else HALVING_CUTS
 
@@ -92,18 +93,19 @@ def halving_cuts(starts: int, N: int) -> tuple:
 #: below :data:`~mtcontrol.optimize.models.ARROW_MIN_PARAMS` parameters (every size of the
 #: paper's figures and of the tuned budgets, whose results stay bit for bit) and from
 #: there on.  Past those sizes a Hessian costs ``s + b`` gradients a run and an
-#: iteration up to ``O(P^3)``, and the surviving runs need their iterations: on 10
-#: seeded (M, N) = (10, 8) sets, Hessians every 100 iterations ended at half the cost
-#: of every 50 (geometric mean) in 0.9 of the time, and with one survivor (from 35 %
-#: of the iterations on) at 0.59 of it in 0.72 of the time (``benchmarks/RESULTS.md``,
-#: "Scaling").
+#: iteration up to ``O(P^3)``, and the surviving runs need their iterations: there,
+#: sparser Hessians and one survivor end at lower costs in less time
+#: (``benchmarks/RESULTS.md``, "Scaling").
 SURVIVORS = (2, 1)
 
 HESSIAN_EVERY = (50, 100)
 
 def run_settings(P: int) -> tuple[int, int]:
-    """``(survivors, hessian_every)`` of the ``"multistart"`` method for ``P`` parameters
-    (:data:`SURVIVORS`, :data:`HESSIAN_EVERY`)."""
+    """``(survivors, hessian_every)`` of the multistart method.
+
+    ``(survivors, hessian_every)`` of the ``"multistart"`` method for ``P`` parameters
+    (:data:`SURVIVORS`, :data:`HESSIAN_EVERY`).
+    """
     large = P >= ARROW_MIN_PARAMS
     return SURVIVORS[large], HESSIAN_EVERY[large]
 
@@ -113,15 +115,18 @@ def run_settings(P: int) -> tuple[int, int]:
 #: iterations of the closed-loop refinement and of the last polishing stage, measured in
 #: ``benchmarks/closed_loop_quality.py``.  Small networks get twice the starts: the
 #: demo's four plants at N = 2 (16 parameters) have a wide basin at loop errors near 1,
-#: which 16 starts left on 2 of 5 seeds and 32 starts on none, at a few seconds.
+#: which half as many starts fail to leave on some seeds (``benchmarks/RESULTS.md``).
 CLOSED_LOOP_BUDGETS = (
     (20, 32, 400, 300),
     (None, 16, 400, 300),
 )
 
 def closed_loop_budget(M: int, N: int, m: int = 1, p: int = 1) -> tuple[int, int, int]:
-    """Default ``(restarts, open_loop_maxiter, maxiter)`` of :func:`mtcontrol.fit_closed_loop`
-    for ``M`` tasks, order ``N``, ``m`` inputs and ``p`` outputs (:data:`CLOSED_LOOP_BUDGETS`)."""
+    """Default budget of :func:`mtcontrol.fit_closed_loop`.
+
+    Default ``(restarts, open_loop_maxiter, maxiter)`` of :func:`mtcontrol.fit_closed_loop`
+    for ``M`` tasks, order ``N``, ``m`` inputs and ``p`` outputs (:data:`CLOSED_LOOP_BUDGETS`).
+    """
     P = N * N + N * m + p * N + M * N
     for p_max, restarts, open_loop_maxiter, maxiter in CLOSED_LOOP_BUDGETS:
         if p_max is None or P <= p_max:

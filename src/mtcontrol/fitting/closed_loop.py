@@ -25,9 +25,9 @@ The search (measured in ``benchmarks/closed_loop_quality.py``):
 
 Every stage holds the network in its balanced gauge, and stages 1-3 bound its size
 (``search_gain_penalty``): the penalty keeps the search out of the far-out valleys of
-huge fast neurons, where each start ends in a different basin; measured on the Fig. 2
-plants, the loop errors and their spread over seeds fall by an order of magnitude, and
-the network is 50 times smaller (``benchmarks/RESULTS.md``).
+huge fast neurons, where each start ends in a different basin: on the Fig. 2 plants
+the loop errors and their spread over seeds fall, and the network is far smaller
+(``benchmarks/RESULTS.md``).
 
 The stages (:func:`stabilize`, :func:`refine`, :func:`polish`, :func:`verified_choice`)
 take any objective with the closed-loop objective's methods (``evaluate``,
@@ -126,8 +126,11 @@ def stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, 
 
 
 def refine(objective, X, maxiter, callback):
-    """The stabilized starts ``X`` refined together: the trust region with relative
-    steps and successive halving, the gauge held at every model refresh."""
+    """Refine stabilized starts together by the trust region.
+
+    The stabilized starts ``X`` refined together: the trust region with relative
+    steps and successive halving, the gauge held at every model refresh.
+    """
     schedule = halving_schedule(len(X), maxiter)
     run = batch_trust_region(objective, X, maxiter=maxiter, hessian_every=50, scaled=True,
                              prune=schedule, arrow=objective.arrow,
@@ -136,8 +139,11 @@ def refine(objective, X, maxiter, callback):
 
 
 def penalty_schedule(search, final):
-    """The conditioning weights of the polishing stages, from ``search`` down to
-    ``final`` (:data:`POLISH_FACTOR`, :data:`POLISH_FLOOR`)."""
+    """The conditioning weights of the polishing stages.
+
+    From ``search`` down to
+    ``final`` (:data:`POLISH_FACTOR`, :data:`POLISH_FLOOR`).
+    """
     weights = []
     w = search / POLISH_FACTOR
     while w > max(final, POLISH_FLOOR * search) * (1 + 1e-9):
@@ -147,11 +153,13 @@ def penalty_schedule(search, final):
 
 
 def polish(objective, X, schedule, maxiter, callback, stage_iter=POLISH_ITER):
-    """The candidates ``X`` refined stage by stage with the conditioning weight relaxed
+    """Refine candidates while the conditioning weight relaxes.
+
+    The candidates ``X`` refined stage by stage with the conditioning weight relaxed
     along ``schedule`` (``stage_iter`` iterations a stage, ``maxiter`` the last):
     the search's weight finds a well-conditioned basin, relaxing it fits the loops
-    better within that basin (measured: the demo's loop errors fall fourfold while
-    ``||W||`` grows by half)."""
+    better within that basin (``benchmarks/RESULTS.md``).
+    """
     for k, weight in enumerate(schedule):
         stage = objective.with_gain_penalty(weight)
         last = k == len(schedule) - 1
@@ -163,7 +171,9 @@ def polish(objective, X, schedule, maxiter, callback, stage_iter=POLISH_ITER):
 
 
 def verified_choice(objective, X, slack):
-    """The candidate to keep: the one whose weighted loop errors, recomputed on the
+    """The candidate to keep, judged on the accurate path.
+
+    The candidate to keep: the one whose weighted loop errors, recomputed on the
     accurate path, are lowest (with ``slack``, see :func:`_select_dynamic_range`).
 
     Returns the index, the verified costs ``{index: cost}`` and the selection record.
@@ -390,9 +400,12 @@ def _select_dynamic_range(objective, X, costs, slack):
 
 
 def closed_loop_info(result: FitResult, objective: ClosedLoopObjective) -> dict:
-    """Closed-loop diagnostics of a fit (recorded in ``FitResult.info``): the loop errors
+    """Closed-loop diagnostics of a fit, for ``FitResult.info``.
+
+    Closed-loop diagnostics of a fit (recorded in ``FitResult.info``): the loop errors
     of :func:`mtcontrol.loop_errors` (the accurate path), their weighted sum, the
-    weights, the network's :func:`~mtcontrol.model.feedback.conditioning` and the plants."""
+    weights, the network's :func:`~mtcontrol.model.feedback.conditioning` and the plants.
+    """
     errs = loop_errors(result, objective.plants)
     errors = np.asarray(errs["errors"], dtype=float)
     return {

@@ -18,7 +18,7 @@ and returns a :class:`~mtcontrol.fitting.results.FitResult`.  Three methods (:da
     (:func:`~mtcontrol.optimize.models.choose_solver`).  The problem is strongly non-convex and its
     good minima lie far out (fast neurons, saturated gains), along valleys in which
     parameters grow by orders of magnitude; on random target sets this finds lower
-    costs than 20 BFGS runs of 3000 iterations in a small fraction of their time
+    costs than many long BFGS runs in a small fraction of their time
     (``benchmarks/fit_quality.py``, ``benchmarks/RESULTS.md``).
 ``"bfgs"``
     Quasi-Newton from several random starts run as one batch
@@ -27,6 +27,10 @@ and returns a :class:`~mtcontrol.fitting.results.FitResult`.  Three methods (:da
     The paper's procedure: plain gradient descent on ``(W, B, C, D_i)`` with the
     Theorem 2 gradient (:class:`PaperCoordinates`), ``D_i`` kept inside
     ``[sigmoid(-z_max), sigmoid(z_max)]``.
+
+:func:`fit` checks its arguments once, then runs one private function per method
+(``_METHODS``, as ``scipy.optimize.minimize`` does); with ``plants`` it runs the
+closed-loop fit (:mod:`mtcontrol.fitting.closed_loop`).
 
 All of them reject (or shorten) any step that leaves the set where every
 ``-I + D_i W`` is Hurwitz (the objective is ``inf`` outside it), so every accepted

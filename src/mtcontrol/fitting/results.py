@@ -175,7 +175,9 @@ def _check_z(z, z_max):
 
 
 def fit_fields(data) -> dict:
-    """The keyword arguments of :class:`~mtcontrol.fitting.results.FitResult` from a file's
+    """The fields of a FitResult file, checked.
+
+    The keyword arguments of :class:`~mtcontrol.fitting.results.FitResult` from a file's
     dictionary, every field checked for presence, type and shape.
 
     Parameters
@@ -253,7 +255,9 @@ def _mismatch(field, stored, computed, what):
 
 
 def check_fit_result(result) -> None:
-    """Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless every linearization
+    """Check a FitResult read back against the mathematics.
+
+    Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless every linearization
     of ``result`` is Hurwitz and its ``cost`` and ``task_costs`` are what its controller
     gives (recomputed on the accurate path, within :data:`COST_RTOL` and
     :data:`COST_ERROR_FACTOR` times the recomputation's error estimate).
@@ -275,7 +279,9 @@ def check_fit_result(result) -> None:
 
 
 def adapt_fields(data) -> dict:
-    """The keyword arguments of :class:`~mtcontrol.fitting.results.AdaptResult` from a file's
+    """The fields of an AdaptResult file, checked.
+
+    The keyword arguments of :class:`~mtcontrol.fitting.results.AdaptResult` from a file's
     dictionary (see :func:`fit_fields`).
 
     Parameters
@@ -313,7 +319,9 @@ def adapt_fields(data) -> dict:
 
 
 def check_adapt_result(result) -> None:
-    """Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless ``result``'s
+    """Check an AdaptResult read back against the mathematics.
+
+    Raise :class:`~mtcontrol.exceptions.InvalidInputError` unless ``result``'s
     ``trivial`` and ``h2_error`` are those of its target and fixed controller (and its
     linearization is Hurwitz).
 
@@ -353,7 +361,9 @@ def _parameters(data, name, count=None):
 
 
 def family_fields(data) -> dict:
-    """The fields of a ``mtcontrol.FamilyResult`` file (:mod:`mtcontrol.family`), every
+    """The fields of a FamilyResult file, checked.
+
+    The fields of a ``mtcontrol.FamilyResult`` file (:mod:`mtcontrol.family`), every
     one checked for presence, type and shape (see :func:`fit_fields`).
 
     Parameters
@@ -418,7 +428,9 @@ def family_fields(data) -> dict:
 
 
 def costs_close(stored, computed, accuracy) -> bool:
-    """Whether a stored cost matches its recomputation: within :data:`COST_RTOL` of it
+    """Whether a stored cost matches its recomputation.
+
+    Within :data:`COST_RTOL` of it
     plus :data:`COST_ERROR_FACTOR` times the recomputation's error estimate ``accuracy``.
 
     Parameters
@@ -476,7 +488,9 @@ def stop_status(converged, reason=None, nit=0, maxiter=None) -> tuple[int, str]:
 
 
 def warn_unconverged(result, stacklevel: int = 3) -> None:
-    """Issue a :class:`~mtcontrol.exceptions.ConvergenceWarning` with the result's
+    """Warn with the result's message unless it converged.
+
+    Issue a :class:`~mtcontrol.exceptions.ConvergenceWarning` with the result's
     message unless its ``status`` is 0 (the fits call it last, so that the warning
     points at their caller).
 
@@ -645,8 +659,11 @@ class FitResult(TaskViews, _Persistent):
                 for i, Di in enumerate(self.D)]
 
     def as_init(self) -> dict:
-        """The start that :func:`mtcontrol.fit` accepts as ``init``: ``W``, ``B``, ``C``
-        and ``pre_activation``."""
+        """The start that :func:`mtcontrol.fit` accepts as ``init``.
+
+        ``W``, ``B``, ``C``
+        and ``pre_activation``.
+        """
         c = self.controller
         return {"W": c.W, "B": c.B, "C": c.C, "pre_activation": self.pre_activation}
 
@@ -766,7 +783,9 @@ class FitResult(TaskViews, _Persistent):
                               sign=result_sign(self, sign))
 
     def discretize(self, dt, *, dtype=np.float32):
-        """The network as a sampled controller that holds its absolute state in ``dtype``
+        """The network as a sampled controller in a given precision.
+
+        The network as a sampled controller that holds its absolute state in ``dtype``
         (:class:`~mtcontrol.model.discrete.DiscreteController`: RK4 steps with the input held,
         the command offset calibrated on the equilibrium the discrete network holds).
 
@@ -797,7 +816,9 @@ class FitResult(TaskViews, _Persistent):
     @classmethod
     def from_objective(cls, objective, theta, *, method, seed, converged, nit, history,
                        start_time, info=None, reason=None) -> FitResult:
-        """The result at the parameter vector ``theta`` of a
+        """The result at a parameter vector of an objective.
+
+        The result at the parameter vector ``theta`` of a
         :class:`~mtcontrol.objective.batched.MultiTaskObjective`.
 
         Parameters
@@ -962,9 +983,12 @@ class AdaptResult(TaskViews, _Persistent):
                 f"N={self.N}, success={self.success})")
 
     def to_dict(self) -> dict:
-        """JSON-ready form (format ``mtcontrol.AdaptResult``): the fitted ``pre_activation``
+        """The JSON-ready form written by :meth:`save`.
+
+        JSON-ready form (format ``mtcontrol.AdaptResult``): the fitted ``pre_activation``
         with ``D``, ``bias`` and ``x_eq``, the errors, the ``target`` and the fixed
-        ``W``, ``B``, ``C``, and the optimizer's ``success``, ``status``, ``message``."""
+        ``W``, ``B``, ``C``, and the optimizer's ``success``, ``status``, ``message``.
+        """
         t = self.target
         return jsonable({
             "format": self.FORMAT, "version": FORMAT_VERSION,
@@ -979,7 +1003,9 @@ class AdaptResult(TaskViews, _Persistent):
 
     @classmethod
     def from_dict(cls, data: dict) -> AdaptResult:
-        """The inverse of :meth:`to_dict`, trusting nothing: fields are checked as in
+        """The inverse of :meth:`to_dict`, trusting nothing.
+
+        Fields are checked as in
         :meth:`FitResult.from_dict` and ``h2_error`` and ``trivial`` are recomputed.
 
         Parameters

@@ -72,10 +72,13 @@ def structured_starts(objective) -> np.ndarray:
 
 
 def multistart_starts(objective, restarts: int, rng: np.random.Generator) -> np.ndarray:
-    """The starts of the ``"multistart"`` method, shape (restarts, P): the Theorem 3
+    """The starts of the ``"multistart"`` method.
+
+    Shape (restarts, P): the Theorem 3
     construction (:func:`structured_starts`) and random starts with self-inhibited
     neurons and spread gains, which reach the deep minima far more often than small
-    random ones (``benchmarks/RESULTS.md``)."""
+    random ones (``benchmarks/RESULTS.md``).
+    """
     return np.vstack([structured_starts(objective),
                       random_starts(objective, restarts, rng, self_inhibition=(0.5, 50.0),
                                     z_scale=3.0)])[:restarts]
@@ -116,14 +119,15 @@ def initial_point(objective, init) -> np.ndarray:
 
 
 def run_multistart(objective, x0, maxiter: int, *, callback=None):
-    """Run starts ``x0`` (K, P) by the ``"multistart"`` method: one batched trust-region
+    """Run starts by the ``"multistart"`` method.
+
+    Run starts ``x0`` (K, P) by the ``"multistart"`` method: one batched trust-region
     SR1 run in the coordinates ``arcsinh(theta)``, pruned by successive halving
     (:func:`halving_cuts`, :func:`run_settings`).
 
     The network's gauge is not held during the run: in these coordinates the runs that
-    moved to the balanced gauge at every model refresh ended higher on three of four
-    measured sets (up to 40 times; ``benchmarks/RESULTS.md``), so only the result is
-    balanced (by the callers).
+    moved to the balanced gauge at every model refresh ended higher on most measured sets
+    (``benchmarks/RESULTS.md``), so only the result is balanced (by the callers).
 
     Returns
     -------

@@ -146,8 +146,11 @@ class DiscreteController:
                 "x_eq": self.x_eq.tolist()}
 
     def c_source(self, name="mtcontrol") -> str:
-        """A self-contained C file: the arrays and ``<name>_step`` (RK4, input held) and
-        ``<name>_command``, in ``float`` or ``double`` (``float16`` has no C type)."""
+        """A self-contained C file that runs the controller.
+
+        A self-contained C file: the arrays and ``<name>_step`` (RK4, input held) and
+        ``<name>_command``, in ``float`` or ``double`` (``float16`` has no C type).
+        """
         if self.dtype == np.float16:
             raise InvalidInputError("float16 has no C type; use float32 or float64")
         ctype = "float" if self.dtype == np.float32 else "double"

@@ -79,8 +79,11 @@ def as_plants(plants, M=None, *, m=None, p=None) -> list[Plant]:
 
 
 def loop_matrices(plant: Plant, A_K, B_K, C_K):
-    """``(A_cl, B_cl, C_cl)`` of the loop of ``plant`` with the controller
-    ``(A_K, B_K, C_K)`` (the module's conventions; no validation)."""
+    """``(A_cl, B_cl, C_cl)`` of a plant in loop with a controller.
+
+    ``(A_cl, B_cl, C_cl)`` of the loop of ``plant`` with the controller
+    ``(A_K, B_K, C_K)`` (the module's conventions; no validation).
+    """
     A_p, B_p, C_p = plant
     n_K = A_K.shape[0]
     A = np.block([[A_p, B_p @ C_K], [B_K @ C_p, A_K]])
@@ -130,8 +133,11 @@ def feedback_loop(plant, controller, name=None, *, sign=1) -> control.StateSpace
 
 
 def as_controller(controller):
-    """``(A, B, C)`` of a strictly proper controller, stable or not (a StateSpace, a
-    tuple, or anything with ``A``, ``B``, ``C`` attributes, such as a prepared target)."""
+    """``(A, B, C)`` of a strictly proper controller.
+
+    Stable or not (a StateSpace, a
+    tuple, or anything with ``A``, ``B``, ``C`` attributes, such as a prepared target).
+    """
     if isinstance(controller, Target):
         return controller
     if not isinstance(controller, (control.StateSpace, tuple, list)) and all(
@@ -141,7 +147,9 @@ def as_controller(controller):
 
 
 def signed(controller, sign) -> Target:
-    """The controller ``(A, B, sign C)``: what closes the loop in this module's
+    """The controller ``(A, B, sign C)``, for this module's convention.
+
+    The controller ``(A, B, sign C)``: what closes the loop in this module's
     convention for a controller meant for ``sign`` (:func:`as_controller` first).
 
     Parameters
@@ -160,7 +168,9 @@ def signed(controller, sign) -> Target:
 
 
 def result_sign(result, sign=None) -> int:
-    """The convention in which the loops of ``result`` are closed: ``sign`` if given,
+    """The loop convention of a result.
+
+    The convention in which the loops of ``result`` are closed: ``sign`` if given,
     else the one its fit recorded (``info["sign"]``, written by
     :func:`mtcontrol.fit_closed_loop`), else ``+1``.
 
@@ -195,7 +205,9 @@ def result_sign(result, sign=None) -> int:
 
 
 def positive(result, sign=None):
-    """``result`` in this module's convention: for a result whose loops are closed with
+    """A result in this module's loop convention.
+
+    ``result`` in this module's convention: for a result whose loops are closed with
     ``sign = -1`` (:func:`result_sign`), a copy with the output matrices of the network
     and of the targets negated (every cost is unchanged) that records ``sign = +1``;
     otherwise ``result`` itself.
@@ -215,7 +227,9 @@ def positive(result, sign=None):
 
 
 def with_sign(result, sign):
-    """The inverse of :func:`positive`: a result in this module's convention expressed
+    """The inverse of :func:`positive`.
+
+    A result in this module's convention expressed
     for loops closed with ``sign`` (output matrices negated for ``-1``), which it records
     (``info["sign"]``).
 
@@ -246,7 +260,9 @@ def _negated(result, recorded):
 
 
 def check_desired_loops(plants, controllers, sign=1) -> None:
-    """Raise unless every desired loop (plant ``i`` with controller ``i``, closed with
+    """Raise unless every desired loop is stable.
+
+    Raise unless every desired loop (plant ``i`` with controller ``i``, closed with
     ``sign``) is stable; the error says which convention was in force and whether the
     other one makes the loop stable.
 

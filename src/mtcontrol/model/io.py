@@ -43,7 +43,9 @@ def load_targets(path) -> list[Target]:
 
 
 def read_target_objects(path, kind: str = "target") -> list[dict]:
-    """The target objects of a targets file, as parsed, their form checked: a list of
+    """The target objects of a targets file, their form checked.
+
+    The target objects of a targets file, as parsed, their form checked: a list of
     ``{A, B, C}`` objects whose matrices are lists of numbers (not strings, ``true`` or
     ``null``).  :func:`targets_from_objects` validates them as systems.
 
@@ -108,8 +110,11 @@ def target_object_problem(item) -> str | None:
 
 
 def target_sizes(objects) -> tuple[list[int], int, int]:
-    """``(state sizes, inputs, outputs)`` of checked target objects (those of the first
-    for the inputs and outputs), read without building the systems."""
+    """State sizes, inputs and outputs of checked target objects.
+
+    ``(state sizes, inputs, outputs)`` of checked target objects (those of the first
+    for the inputs and outputs), read without building the systems.
+    """
     first = objects[0]
     return ([_shape(t["A"])[0] for t in objects], _shape(first["B"])[1],
             _shape(first["C"], row=True)[0])
@@ -186,6 +191,9 @@ def load_target(path) -> Target:
 
 
 def write_json(path, obj) -> Path:
-    """Write ``obj`` as strict JSON, atomically (non-finite numbers as ``"inf"``,
-    ``"-inf"``, ``"nan"``; parents created); returns the path written."""
+    """Write an object as strict JSON, atomically.
+
+    Write ``obj`` as strict JSON, atomically (non-finite numbers as ``"inf"``,
+    ``"-inf"``, ``"nan"``; parents created); returns the path written.
+    """
     return atomic_write_text(path, dumps(obj))

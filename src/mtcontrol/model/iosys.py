@@ -18,7 +18,9 @@ __all__ = ["NeuralIOSystem", "default_labels"]
 
 
 def default_labels(m: int, p: int, N: int) -> dict:
-    """The signal names of :class:`NeuralIOSystem`: inputs ``y[i]`` (the plant outputs
+    """The signal names of :class:`NeuralIOSystem`.
+
+    Inputs ``y[i]`` (the plant outputs
     it reads), outputs ``u[i]`` (the plant inputs it commands), states ``x[i]``; a plant
     made by ``control.ss`` has the same names the other way round, so that
     ``control.interconnect`` connects the two by name.
@@ -47,7 +49,9 @@ def _labels(given, default, what):
 
 
 class NeuralIOSystem(control.NonlinearIOSystem):
-    """The network ``x' = -x + Phi(W x + d) + B y``, ``u = sign (C x - C x_eq)`` as a
+    """The network as a ``control.NonlinearIOSystem``.
+
+    The network ``x' = -x + Phi(W x + d) + B y``, ``u = sign (C x - C x_eq)`` as a
     ``control.NonlinearIOSystem``, its operating point chosen by its parameters.
 
     Made by :meth:`mtcontrol.FitResult.to_nlsys` (parameter ``task``: the task whose
@@ -138,7 +142,9 @@ class NeuralIOSystem(control.NonlinearIOSystem):
         return self.sign * (self.controller.C @ np.asarray(x, dtype=float) - offset)
 
     def jacobian(self, t, x, u=None, params=None) -> np.ndarray:
-        """The exact ``d(x')/dx = -I + diag(sigmoid(W x + d)) W`` (it does not depend on
+        """The exact Jacobian ``d(x')/dx``.
+
+        The exact ``d(x')/dx = -I + diag(sigmoid(W x + d)) W`` (it does not depend on
         the input).
 
         Parameters
@@ -161,7 +167,9 @@ class NeuralIOSystem(control.NonlinearIOSystem):
         return c.linearized_matrix(sigmoid(c.pre_activation(x, d)))
 
     def jacobian_function(self, params=None):
-        """``jac(t, x)`` for ``solve_ivp_kwargs={"jac": ...}`` of
+        """``jac(t, x)`` for python-control's ``solve_ivp_kwargs``.
+
+        ``jac(t, x)`` for ``solve_ivp_kwargs={"jac": ...}`` of
         ``control.input_output_response`` (this system alone, parameters fixed).
 
         Parameters
@@ -178,7 +186,9 @@ class NeuralIOSystem(control.NonlinearIOSystem):
 
     def linearize(self, x0, u0=None, t=0, params=None, eps=1e-6, copy_names=False,
                   **kwargs) -> control.StateSpace:
-        """The exact linearization ``(jacobian, B, sign C, 0)`` at ``x0`` (at the
+        """The exact linearization at ``x0``.
+
+        The exact linearization ``(jacobian, B, sign C, 0)`` at ``x0`` (at the
         equilibrium of a task, that task's ``(-I + D W, B, sign C)``), in the form of
         ``control.NonlinearIOSystem.linearize``.
 

@@ -1,4 +1,6 @@
-"""The observer-based (LQG) output-feedback controller of a plant: the desired
+"""The observer-based (LQG) controller of a plant.
+
+The observer-based (LQG) output-feedback controller of a plant: the desired
 controllers of the examples.
 """
 

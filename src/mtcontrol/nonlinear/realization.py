@@ -1,4 +1,6 @@
-"""The fitted network as a nonlinear controller: its linear range, and the realization
+"""The network's linear range and the realization that makes it usable.
+
+The fitted network as a nonlinear controller: its linear range, and the realization
 that makes the range usable.
 
 A fit fixes only the linearizations ``(-I + D_i W, B, C)``.  They are invariant under a
@@ -93,7 +95,9 @@ class LinearRange:
     digits: np.ndarray | None = None
 
     def rescaled(self, s) -> LinearRange:
-        """The linear range of ``result.rescaled(s)`` for a scalar ``s > 0``, without
+        """The linear range of ``result.rescaled(s)``, without simulating.
+
+        The linear range of ``result.rescaled(s)`` for a scalar ``s > 0``, without
         simulating: the nonlinear loop with impulse ``s a`` has exactly ``s`` times the
         plant output of the loop with impulse ``a``, so impulses, peaks and the
         state-perturbation output scale by ``s`` and the dynamic range is unchanged.
@@ -253,7 +257,9 @@ def linear_range(result, plants, *, tol=0.01, T=None, input=0, tries=10, ratio=1
 
 def realize(result, plants, controllers, *, output=DEFAULT_OUTPUT, margin=DEFAULT_MARGIN,
             tol=0.01, T=None, input=0, ranges=None, sign=None):
-    """The default realization: the smallest scalar rescaling that makes every task's
+    """The default realization: the rescaling that covers a disturbance.
+
+    The default realization: the smallest scalar rescaling that makes every task's
     linear range cover a disturbance of ``output`` in the desired loop.
 
     With ``a_i`` the impulse at which the desired loop (plant ``i`` with controller

@@ -126,7 +126,9 @@ def _round_significant(x, digits):
 
 def loop_deviation(result, plant, task, controller: DiscreteController, impulse, t_end,
                    *, input=0, digits=None, sign=None):
-    """``max |y - y_linearized| / max |y_linearized|`` of the sampled-data loop
+    """The sampled loop's deviation from the linearized loop.
+
+    ``max |y - y_linearized| / max |y_linearized|`` of the sampled-data loop
     (:func:`simulate_discrete`) against the continuous linearized loop at the sample
     times; ``inf`` where a run diverged.  A sequence of ``digits`` gives one deviation
     each.

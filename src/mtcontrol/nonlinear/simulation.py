@@ -1,4 +1,6 @@
-"""Simulations of the nonlinear neural controller in closed loop: impulse responses and
+"""Impulse responses of the nonlinear network in closed loop.
+
+Simulations of the nonlinear neural controller in closed loop: impulse responses and
 task switching.
 
 The loops follow the conventions of :mod:`mtcontrol.model.feedback` (the paper's Fig. 2); the
@@ -221,7 +223,9 @@ def signal_labels(prefix, n):
 
 
 class ImpulseResponse(control.TimeResponseData):
-    """The response of one loop with the nonlinear network
+    """The response of one loop with the nonlinear network.
+
+    The response of one loop with the nonlinear network
     (:func:`nonlinear_impulse_response`), a ``control.TimeResponseData``.
 
     Its outputs are the plant outputs ``y[i]`` per unit impulse (``nan`` after a

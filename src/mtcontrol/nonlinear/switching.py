@@ -18,8 +18,8 @@ Mechanisms (``mechanism=``):
     (:func:`matched_state_maps`).  A network only approximates each desired
     controller's transfer function, not its state: carried over unchanged, the
     deviation means something else to the new task's dynamics, and the loop after the
-    switch leaves the desired switched loop (measured on the demo's seed 0: 14% of the
-    bicycle segment's peak with ``dx`` kept, 1.6% with it mapped).  The map needs only
+    switch leaves the desired switched loop, several times farther with ``dx`` kept than
+    with it mapped (``benchmarks/RESULTS.md``, section 7).  The map needs only
     the network's own state (not the plant's); the command jumps by ``C (M_ij - I) dx``.
 ``"transfer"``
     Bias switch with *bumpless transfer*, the standard remedy of switched control: at
@@ -121,7 +121,9 @@ def _ramp(t, t0, length):
 
 
 def slow_ramp_time(result, plant, i, j, *, points=PATH_POINTS, sign=None) -> float:
-    """The ramp time from task ``i`` to task ``j`` above which the ``"ramp"`` mechanism
+    """The ramp time above which the ``"ramp"`` mechanism is stable.
+
+    The ramp time from task ``i`` to task ``j`` above which the ``"ramp"`` mechanism
     is stable by a frozen-time Lyapunov argument, ``inf`` if some frozen loop is not.
 
     Along the path ``z(l) = z_i + l (z_j - z_i)`` the frozen loop of ``plant`` with the
@@ -537,9 +539,12 @@ def simulate_switching(result, plants, tasks, switch_times, t_end, *, impulse=No
 
 
 def check_segments(tasks, switch_times, t_end, M: int):
-    """``(tasks, switch_times, t_end)`` of a switching run, checked: one task index
+    """The tasks, switch times and end of a switching run, checked.
+
+    ``(tasks, switch_times, t_end)`` of a switching run, checked: one task index
     ``0 <= k < M`` per segment (integers: ``1.7`` is refused), finite switch times
-    increasing inside ``(0, t_end)``, a finite ``t_end > 0``."""
+    increasing inside ``(0, t_end)``, a finite ``t_end > 0``.
+    """
     t_end = check_positive_float("t_end", t_end)
     try:
         switch_times = np.asarray(switch_times, dtype=float).reshape(-1)
@@ -556,7 +561,9 @@ def check_segments(tasks, switch_times, t_end, M: int):
     return tasks, switch_times, t_end
 
 class SwitchingRun(control.TimeResponseData):
-    """The result of :func:`simulate_segments` and
+    """The result of a switching run, a ``control.TimeResponseData``.
+
+    The result of :func:`simulate_segments` and
     :func:`mtcontrol.simulate_switching`, a ``control.TimeResponseData``.
 
     Signals (indexed signal first, then time, as in python-control): outputs ``y[i]``,
@@ -660,7 +667,9 @@ class SwitchingRun(control.TimeResponseData):
         return self.x[self.nplant:]
 
 def desired_response(t, y) -> control.TimeResponseData:
-    """The switching run with the desired controllers as a ``control.TimeResponseData``
+    """The switching run with the desired controllers.
+
+    The switching run with the desired controllers as a ``control.TimeResponseData``
     (outputs ``y[i]``; ``y`` is ``(p, K)``).
 
     Parameters
@@ -684,7 +693,9 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
                       rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
                       method=STIFF_METHOD, transfer=False, x_eq=None,
                       state_map=None) -> SwitchingRun:
-    """One run in which the plant changes at given instants and the controller switches
+    """A run that switches the plant and, at once, only the bias.
+
+    One run in which the plant changes at given instants and the controller switches
     only its bias.
 
     Segment ``k`` runs task ``tasks[k]`` on ``[switch_times[k-1], switch_times[k])``:
@@ -812,8 +823,11 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
     return run
 
 def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
-    """The switching run with linear controllers, their state carried over: ``(t, y)``
-    with ``y`` of shape ``(p, K)``."""
+    """The switching run with linear controllers.
+
+    Their state carried over: ``(t, y)``
+    with ``y`` of shape ``(p, K)``.
+    """
     ctrl = [as_controller(c) for c in controllers]
     if len(ctrl) != len(plants):
         raise InvalidInputError(f"need one controller per plant: got {len(ctrl)} for {len(plants)}")

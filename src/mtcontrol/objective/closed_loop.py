@@ -218,8 +218,11 @@ class ClosedLoopObjective(CoordinateViews):
         return W, B, C, z, D, -np.eye(self.N) + D[..., :, None] * W[:, None]
 
     def neuralloop_matrices(self, thetas) -> list:
-        """``A_n`` of every task's neural loop: a list of (K, n_p + N, n_p + N) arrays
-        (the plants in their balanced realizations)."""
+        """``A_n`` of every task's neural loop.
+
+        A list of (K, n_p + N, n_p + N) arrays
+        (the plants in their balanced realizations).
+        """
         W, B, C, _, _, A_L = self._network(np.atleast_2d(thetas))
         out = [None] * self.M
         for g in self._groups:
@@ -234,9 +237,12 @@ class ClosedLoopObjective(CoordinateViews):
                          for A in self.neuralloop_matrices(thetas)], axis=1)
 
     def accurate_errors(self, theta):
-        """Every loop's error at one parameter vector on the accurate path
+        """Every loop's error on the accurate path.
+
+        Every loop's error at one parameter vector on the accurate path
         (:func:`mtcontrol.h2.h2_error`), and its error estimate: (M,) arrays, ``inf``
-        where a loop is unstable (its pole real part not below the shift)."""
+        where a loop is unstable (its pole real part not below the shift).
+        """
         errors, bounds = np.full(self.M, np.inf), np.full(self.M, np.inf)
         for i, A in enumerate(self.neuralloop_matrices(theta)):
             A = A[0] - self.shift * np.eye(A.shape[-1])
@@ -249,22 +255,30 @@ class ClosedLoopObjective(CoordinateViews):
         return errors, bounds
 
     def accurate_cost(self, theta) -> float:
-        """The weighted loop errors ``sum_i w_i J_i`` (the objective without the barrier
+        """The weighted loop errors on the accurate path.
+
+        The weighted loop errors ``sum_i w_i J_i`` (the objective without the barrier
         and the conditioning term) at one parameter vector on the accurate path:
         ``inf`` where a loop is unstable or its value not resolved to ``ACCURATE_RTOL``
-        of the desired loop's norm."""
+        of the desired loop's norm.
+        """
         errors, bounds = self.accurate_errors(theta)
         if not np.all(bounds <= ACCURATE_RTOL * np.maximum(errors, self.desired_h2_squared)):
             return np.inf
         return float(self.weights @ errors)
 
     def evaluate(self, thetas):
-        """Costs (K,) and gradients (K, P) for a batch of parameter vectors (a single
-        vector gives a scalar and a vector); ``inf`` and ``nan`` where infeasible."""
+        """Costs and gradients for a batch of parameter vectors.
+
+        Costs (K,) and gradients (K, P) for a batch of parameter vectors (a single
+        vector gives a scalar and a vector); ``inf`` and ``nan`` where infeasible.
+        """
         return self.evaluate_tasks(thetas)[:2]
 
     def evaluate_tasks(self, thetas):
-        """Costs and gradients for a batch of parameter vectors (see the class docstring)
+        """:meth:`evaluate` and the unweighted per-loop errors.
+
+        Costs and gradients for a batch of parameter vectors (see the class docstring)
         and the unweighted per-loop errors.
 
         Returns ``(costs (K,), grads (K, P), errors (K, M))``; ``inf`` cost (``nan``

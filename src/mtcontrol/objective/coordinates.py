@@ -93,9 +93,12 @@ class NetworkCoordinates:
         return self.z_max * np.arctanh(np.clip(z, -lim, lim) / self.z_max)
 
     def gradient(self, gW, gB, gC, gD, D, z):
-        """The gradient in ``theta`` from those in ``W``, ``B``, ``C`` and the gains ``D``
+        """The gradient in ``theta`` from those in the network's matrices.
+
+        The gradient in ``theta`` from those in ``W``, ``B``, ``C`` and the gains ``D``
         (batched, (K, ...)): the chain through ``D = sigmoid(z)`` and
-        ``z = z_max tanh(zeta / z_max)``."""
+        ``z = z_max tanh(zeta / z_max)``.
+        """
         gz = gD * D * (1.0 - D)
         if not np.isinf(self.z_max):
             gz = gz * (1.0 - (z / self.z_max) ** 2)
@@ -108,15 +111,20 @@ class NetworkCoordinates:
         return e, scale_realization(W, B, C, e)
 
     def balanced(self, theta):
-        """``theta`` (..., P) moved to the balanced member of its gauge orbit: the same
-        linearizations, hence the same costs, bit for bit up to the solves' rounding."""
+        """``theta`` moved to the balanced member of its gauge orbit.
+
+        ``theta`` (..., P) moved to the balanced member of its gauge orbit: the same
+        linearizations, hence the same costs, bit for bit up to the solves' rounding.
+        """
         W, B, C, z = self.unpack(theta)
         _, (W, B, C) = self.gauge(W, B, C)
         return self.pack(W, B, C, z)
 
     @staticmethod
     def gain(W, B, C):
-        """The conditioning term of the objectives, ``||W||_F^2 + ||B||_F^2 + ||C||_F^2``
+        """The conditioning term of the objectives and its gradient.
+
+        The conditioning term of the objectives, ``||W||_F^2 + ||B||_F^2 + ||C||_F^2``
         (batched), and its gradient ``(2 W, 2 B, 2 C)``.
 
         Over the gauge orbit it is smallest at the balanced realization
@@ -131,8 +139,11 @@ class NetworkCoordinates:
 
 
 class CoordinateViews:
-    """Attributes of an objective that owns a :class:`NetworkCoordinates` as
-    ``coordinates`` (composition: the objectives share the coordinates, not a base)."""
+    """The attributes of an objective that owns coordinates.
+
+    Attributes of an objective that owns a :class:`NetworkCoordinates` as
+    ``coordinates`` (composition: the objectives share the coordinates, not a base).
+    """
 
     coordinates: NetworkCoordinates
 
@@ -188,6 +199,9 @@ class CoordinateViews:
         return self.coordinates.zeta_from_z(z)
 
     def normalize(self, theta):
-        """The points of equal cost the optimizers may move to: the balanced gauge
-        (:meth:`NetworkCoordinates.balanced`)."""
+        """The balanced gauge: the points of equal cost.
+
+        The points of equal cost the optimizers may move to: the balanced gauge
+        (:meth:`NetworkCoordinates.balanced`).
+        """
         return self.coordinates.balanced(theta)

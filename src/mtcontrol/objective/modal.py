@@ -1,4 +1,6 @@
-"""The batched objectives' solves in eigenbases: the Gramian blocks of Theorem 2
+"""The batched objectives' solves in eigenbases.
+
+The Gramian blocks of Theorem 2
 as diagonal scalings, for stacks of linearizations and targets at once, and the
 tests that decide when such a value is trusted.
 """
@@ -27,16 +29,14 @@ EIG_COND_LIMIT = 1e5
 #: ``magnitude`` is that of the modal sums whose difference the value is
 #: (:func:`modal_terms`), ``stiffness = ||A||_F / min |Re lambda|`` of the linearization
 #: (an eigenvalue is known to about ``eps ||A||``, which the denominators
-#: ``lam_a + lam_b`` of the slow modes feel).  Measured on 750 points in the far-out
-#: valleys of five open-loop fits (where a neuron is 1e6 times faster than the rest and
-#: the modal sums cancel to six digits; the condition numbers of the eigenbases explain
-#: none of it), the eigenbasis errors stay below ``3.3 eps (h2 + magnitude) stiffness``
-#: at the 99th percentile (13 at the worst); on 259 points around three closed-loop fits
-#: of COMPleib plants below ``8 eps (h2 + magnitude)``.  The optimizer needs about one
-#: correct digit (a trust-region ratio), and reported costs always come from the
-#: accurate path; a tighter test (``FAST_RTOL = 1e-3``, or the worst case) sent up to a
-#: third of the evaluations of a fit there, at 2 ms a task, for the same costs
-#: (``benchmarks/RESULTS.md``).
+#: ``lam_a + lam_b`` of the slow modes feel).  In the far-out valleys of open-loop fits
+#: (where a neuron is many orders faster than the rest and the modal sums cancel to
+#: many digits; the condition numbers of the eigenbases explain none of it) and around
+#: closed-loop fits of COMPleib plants, the eigenbasis errors stay within a few times
+#: this estimate (the measurements are in ``benchmarks/RESULTS.md``).  The optimizer
+#: needs about one correct digit (a trust-region ratio), and reported costs always come
+#: from the accurate path; a tighter test sent many more evaluations to the accurate
+#: path for the same costs.
 FAST_RTOL = 0.1
 
 FAST_ERROR = 4.0

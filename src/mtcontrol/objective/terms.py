@@ -1,4 +1,6 @@
-"""What the objectives share: targets with their Gramians, task weights, the checks
+"""What the objectives share: prepared targets, weights, solves.
+
+What the objectives share: targets with their Gramians, task weights, the checks
 of a controller's parameters, and the reference solve of one task's H2 error.
 """
 
@@ -151,7 +153,9 @@ class CostEvaluation:
 
 
 def reference_cost(W, B, C, D, targets, weights) -> CostEvaluation:
-    """The reference evaluation (:func:`task_terms`, one task at a time) of checked
+    """The reference evaluation on prepared targets.
+
+    The reference evaluation (:func:`task_terms`, one task at a time) of checked
     parameters (:func:`check_parameters`) on prepared targets with weights (M,).
 
     Raises

@@ -226,13 +226,12 @@ def batch_trust_region(objective, x0, *, maxiter=1000, hessian_every=50, delta0=
     (:func:`fd_hessian`), is refreshed that way every ``hessian_every`` iterations (0:
     never) and is updated by the symmetric rank-one formula in between, from every trial
     point whose gradient is finite, accepted or not -- SR1 can represent the negative
-    curvature that this problem has almost everywhere, which BFGS cannot.  (Measured:
-    updating from accepted trials only, or reusing a decomposition for a second
-    iteration, costs an order of magnitude in final cost at equal iterations.)  Each
-    iteration solves the trust-region subproblem to within 1 % of the radius
+    curvature that this problem has almost everywhere, which BFGS cannot (updating from
+    accepted trials only, or reusing a decomposition for a second iteration, ends much
+    higher at equal iterations: ``benchmarks/RESULTS.md``).  Each iteration solves the
+    trust-region subproblem to within 1 % of the radius
     (:func:`~mtcontrol.optimize.subproblems.dense_steps`: Cholesky-based More-Sorensen
-    iterations, or an
-    eigendecomposition for small problems and the hard case).  With ``scaled`` the
+    iterations, or an eigendecomposition for small problems and the hard case).  With ``scaled`` the
     region is measured in the relative variable ``p / (1 + |x|)``, which lets a run
     travel far out in geometrically growing strides; :func:`mtcontrol.fit` instead runs
     it on :class:`SinhCoordinates` with ``scaled=False``, which does the same and also makes
@@ -435,9 +434,12 @@ EARLY_HALVING_CUTS = (0.1, 0.25, 0.4, 0.6)
 
 def halving_schedule(restarts: int, maxiter: int, cuts=HALVING_CUTS,
                      survivors: int = 2) -> list[tuple[int, int]]:
-    """Successive halving: after each fraction ``cuts`` of ``maxiter`` (20, 35, 50 and
+    """Successive halving: when to cut the running starts.
+
+    Successive halving: after each fraction ``cuts`` of ``maxiter`` (20, 35, 50 and
     70 % by default) the running starts are cut to the best half, never below
-    ``survivors`` (``(iteration, keep)`` pairs for :func:`batch_trust_region`)."""
+    ``survivors`` (``(iteration, keep)`` pairs for :func:`batch_trust_region`).
+    """
     schedule, keep = [], restarts
     for frac in cuts:
         if keep <= survivors:
@@ -480,6 +482,9 @@ class SinhCoordinates:
             return costs, grads * np.cosh(u)
 
     def normalize(self, u):
-        """The problem's ``normalize`` (see :func:`batch_trust_region`) in these
-        coordinates."""
+        """The problem's ``normalize`` in these coordinates.
+
+        The problem's ``normalize`` (see :func:`batch_trust_region`) in these
+        coordinates.
+        """
         return self.from_theta(self.objective.normalize(self.to_theta(u)))

@@ -65,8 +65,8 @@ ARROW_MIN_PARAMS = 128
 ARROW_OVERHEAD = 3e6
 SPECTRAL_OVERHEAD = 1.5e6
 
-#: Factorizations per More-Sorensen subproblem, on average (3.5-3.7 measured): the unit
-#: in which a Steihaug step's products are compared with them.
+#: Factorizations per More-Sorensen subproblem, on average (``benchmarks/RESULTS.md``):
+#: the unit in which a Steihaug step's products are compared with them.
 FACTORIZATIONS_PER_STEP = 3.5
 
 @dataclass(frozen=True)
@@ -114,7 +114,9 @@ def solver_work(P: int, arrow, rank: int = 50) -> dict:
 
 
 def choose_solver(P: int, arrow, rank: int = 50) -> str:
-    """The subproblem solver for ``P`` parameters, an :class:`Arrow` (or ``None``) and
+    """The subproblem solver for a problem's size and structure.
+
+    The subproblem solver for ``P`` parameters, an :class:`Arrow` (or ``None``) and
     models of at most ``rank`` SR1 terms: ``"dense"`` below :data:`ARROW_MIN_PARAMS`
     parameters, else the one of least :func:`solver_work`.
 
@@ -137,7 +139,9 @@ def _split(arrow, v):
 
 
 def arrow_fd_hessian(objective, x, g, arrow, *, rel=1e-6):
-    """Arrow Hessians at ``x`` (R, P) by forward differences of gradients, in ``s + b``
+    """Arrow Hessians by forward differences of gradients.
+
+    Arrow Hessians at ``x`` (R, P) by forward differences of gradients, in ``s + b``
     gradients per point instead of ``P``.
 
     Shared coordinate ``j`` is perturbed alone: the gradient change is column ``j`` of
@@ -257,12 +261,12 @@ class ArrowModel(_LowRankTerms):
     finite-difference Hessian of the last refresh (:func:`arrow_fd_hessian`); each
     symmetric rank-one update since then is kept as a column of ``U`` (K, P, rank) with
     its weight ``c``.  This is the dense SR1 model of
-    :func:`mtcontrol.optimize.drivers.batch_trust_region` exactly (updates of the arrow alone,
-    with the entries off the arrow dropped, were measured to end at costs up to a
-    thousand times higher), in memory ``s^2 + M b s + M b^2 + rank P`` per run instead
-    of ``P^2``.  A run whose ``rank`` columns are used up must be refreshed
-    (:attr:`full`).  ``solver`` is ``"arrow"`` (:func:`more_sorensen_step`, falling
-    back to Steihaug's method in the hard case) or ``"cg"`` (:func:`steihaug_step`).
+    :func:`mtcontrol.optimize.drivers.batch_trust_region` exactly (updates of the arrow
+    alone, with the entries off the arrow dropped, ended at far higher costs), in memory
+    ``s^2 + M b s + M b^2 + rank P`` per run instead of ``P^2``.  A run whose ``rank``
+    columns are used up must be refreshed (:attr:`full`).  ``solver`` is ``"arrow"``
+    (:func:`more_sorensen_step`, falling back to Steihaug's method in the hard case) or
+    ``"cg"`` (:func:`steihaug_step`).
     """
 
     def __init__(self, arrow, K, P, solver, rank):
@@ -274,8 +278,11 @@ class ArrowModel(_LowRankTerms):
         self._init_terms(K, P, rank)
 
     def refresh(self, objective, rows, x, g, *, initial=False):
-        """Finite-difference arrows at ``x``, ``g`` for the runs ``rows`` (and no SR1 terms);
-        where they fail, the identity (``initial``) or the previous model."""
+        """Finite-difference arrows for some runs.
+
+        Finite-difference arrows at ``x``, ``g`` for the runs ``rows`` (and no SR1 terms);
+        where they fail, the identity (``initial``) or the previous model.
+        """
         ss, bs, bb, ok = arrow_fd_hessian(objective, x, g, self.arrow)
         if initial:
             ss[~ok], bs[~ok], bb[~ok] = np.eye(self.arrow.shared), 0.0, np.eye(self.arrow.block)
@@ -356,9 +363,12 @@ def fd_hessian(objective, x, g, *, rel=1e-6):
 
 
 class DenseModel:
-    """Dense model Hessians (K, P, P) of :func:`batch_trust_region`'s runs; the interface
+    """Dense model Hessians of the trust-region runs.
+
+    Dense model Hessians (K, P, P) of :func:`batch_trust_region`'s runs; the interface
     of :class:`ArrowModel`.  Given an arrow structure, their
-    finite differences take ``s + b`` gradients instead of ``P``."""
+    finite differences take ``s + b`` gradients instead of ``P``.
+    """
 
     def __init__(self, K, P, arrow=None):
         self.H = np.zeros((K, P, P))
@@ -399,12 +409,15 @@ class DenseModel:
 
 
 class SpectralModel(_LowRankTerms, DenseModel):
-    """Dense models kept as ``Q (diag(lam) + U diag(c) U^T) Q^T``: the eigendecomposition
+    """Dense models kept in the eigenbasis of their Hessian.
+
+    Dense models kept as ``Q (diag(lam) + U diag(c) U^T) Q^T``: the eigendecomposition
     of the last finite-difference Hessian and the SR1 terms since then, in its eigenbasis
     (``U`` holds ``Q^T r``; at most ``rank`` terms, :class:`_LowRankTerms`).  The same
     model as :class:`DenseModel`; its subproblems are solved in the eigenbasis
     (:class:`~mtcontrol.optimize.subproblems.SpectralFactor`), where a factorization costs
-    ``P k^2`` instead of ``P^3 / 3``, for one eigendecomposition per refresh."""
+    ``P k^2`` instead of ``P^3 / 3``, for one eigendecomposition per refresh.
+    """
 
     def __init__(self, K, P, arrow, rank):
         self.arrow = arrow

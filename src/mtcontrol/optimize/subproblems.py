@@ -91,7 +91,9 @@ CHOLESKY_MIN_PARAMS = 30
 
 
 def cholesky_step(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
-    """One run's trust-region step on a dense ``H`` by Cholesky factorizations
+    """One run's trust-region step by Cholesky factorizations.
+
+    One run's trust-region step on a dense ``H`` by Cholesky factorizations
     (:func:`more_sorensen_step`).
 
     Returns ``(p, predicted, sigma)``, or ``None`` where the iteration does not settle
@@ -237,8 +239,11 @@ class ArrowFactor(_LowRankFactor):
         return np.concatenate([self.ss.diagonal(), d_b]) + self._terms_diagonal()
 
     def norm_bound(self):
-        """An upper bound on every ``|eigenvalue|`` of ``H``: ``||A||_inf + sum_j |c_j|
-        |u_j|^2``."""
+        """An upper bound on every ``|eigenvalue|`` of ``H``.
+
+        ``||A||_inf + sum_j |c_j|
+        |u_j|^2``.
+        """
         rows_s = np.abs(self.ss).sum(axis=1) + np.abs(self.bs).sum(axis=(0, 1))
         rows_b = np.abs(self.bs).sum(axis=2) + np.abs(self.bb).sum(axis=2)
         return max(rows_s.max(initial=0.0), rows_b.max(initial=0.0)) + self._terms_norm()
@@ -285,10 +290,13 @@ class ArrowFactor(_LowRankFactor):
 
 
 class SpectralFactor(_LowRankFactor):
-    """``H = diag(lam) + V diag(c) V^T`` -- a model in the eigenbasis of its last
+    """A model in the eigenbasis of its Hessian, and its factorizations.
+
+    ``H = diag(lam) + V diag(c) V^T`` -- a model in the eigenbasis of its last
     finite-difference Hessian, plus the SR1 terms since then -- and factorizations of
     ``H + sigma I``: the diagonal part inverts for free at any shift, so a factorization
-    costs ``P k^2 + k^3 / 3`` flops for ``k`` terms instead of a dense ``P^3 / 3``."""
+    costs ``P k^2 + k^3 / 3`` flops for ``k`` terms instead of a dense ``P^3 / 3``.
+    """
 
     def __init__(self, lam, V, c):
         self.lam = lam
@@ -315,8 +323,11 @@ class SpectralFactor(_LowRankFactor):
 
 
 class DenseFactor:
-    """A dense symmetric ``H`` with the interface of :class:`ArrowFactor`, for
-    :func:`more_sorensen_step`: one Cholesky factorization of ``H + sigma I`` per shift."""
+    """A dense symmetric ``H`` with the interface of ArrowFactor.
+
+    A dense symmetric ``H`` with the interface of :class:`ArrowFactor`, for
+    :func:`more_sorensen_step`: one Cholesky factorization of ``H + sigma I`` per shift.
+    """
 
     def __init__(self, H):
         self.H, self.base = H, H.diagonal().copy()

@@ -134,8 +134,8 @@ class Task:
     def expected_cost(self) -> float:
         """A rough proxy of the fit's time, in arbitrary units: ``40 + M N (M + N)``.
 
-        Measured on the default fit of the paper's targets it is about proportional to
-        the seconds (about 12 ms a unit on the 2-core development machine).  The sweep
+        On the default fit of the paper's targets it is about proportional to the
+        seconds (``benchmarks/RESULTS.md``).  The sweep
         submits the largest tasks first, so that the last to finish are short ones, and
         weighs its progress bar (and so its ETA) with it.
         """
@@ -343,8 +343,11 @@ def expand_figures(figures) -> list[str]:
 
 
 def rows_for(rows, tasks) -> list[dict]:
-    """The rows of ``tasks`` (``rows`` is what :func:`mtcontrol.sweeps.runner.run_sweep` returned
-    or :func:`mtcontrol.sweeps.runner.read_rows` read), in task order; raises if one is missing."""
+    """The rows of given tasks, in task order.
+
+    The rows of ``tasks`` (``rows`` is what :func:`mtcontrol.sweeps.runner.run_sweep` returned
+    or :func:`mtcontrol.sweeps.runner.read_rows` read), in task order; raises if one is missing.
+    """
     index = {row_key(r): r for r in rows}
     missing = [t.describe() for t in tasks if t.key not in index]
     if missing:

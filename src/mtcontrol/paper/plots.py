@@ -166,7 +166,9 @@ def mean_plot(M, cost, bound, *, reference=None, title: str | None = None, path=
 
 
 def impulse_grid_plot(path, T, labels, curves, rows, title) -> Figure:
-    """Closed-loop impulse responses, one panel per plant (a 2 x 2 grid): desired loop
+    """Closed-loop impulse responses, one panel per plant.
+
+    Closed-loop impulse responses, one panel per plant (a 2 x 2 grid): desired loop
     (blue), linearized neural loop (red), nonlinear neural loop (dashed); unstable neural
     loops are clipped and labelled.
 
@@ -201,11 +203,14 @@ def impulse_grid_plot(path, T, labels, curves, rows, title) -> Figure:
 
 
 def switching_plot(path, sw, labels, N) -> Figure:
-    """Plant output over the switching run (rad): the desired switched loop, the
+    """The plant output over a switching run, per mechanism.
+
+    Plant output over the switching run (rad): the desired switched loop, the
     switching mechanisms of :mod:`mtcontrol.nonlinear.switching`, with the switch
     instants and the plant names (``labels``, one per segment) marked; a diverging
     run leaves the axes, annotated.  ``sw`` is :func:`mtcontrol.paper.demo.switching_run`'s
-    dict."""
+    dict.
+    """
 
     runs, figs = sw["runs"], sw["mechanisms"]
     fig = Figure(figsize=(10, 4.8))

@@ -1,4 +1,6 @@
-"""The crash-safe store of a sweep's rows: ``results.jsonl`` (one ``fsync``'d line per
+"""The crash-safe store of a sweep's rows.
+
+``results.jsonl`` (one ``fsync``'d line per
 finished fit), its lock, and ``results.csv`` (see :mod:`mtcontrol.sweeps.runner`).
 
 A line counts only if it is complete: it ends with a newline, parses, and is a valid
@@ -47,8 +49,11 @@ _INTS = {"set_index": 0, "M": 1, "N": 1, "set_seed": 0, "n": 1, "seed": 0, "nit"
 
 
 def row_problem(row, fields) -> str | None:
-    """What is wrong with ``row`` (a parsed JSON line), or ``None`` if it is a complete,
-    valid row with every name of ``fields``."""
+    """What is wrong with a row, or ``None``.
+
+    What is wrong with ``row`` (a parsed JSON line), or ``None`` if it is a complete,
+    valid row with every name of ``fields``.
+    """
     if not isinstance(row, dict):
         return f"not a JSON object (got {type(row).__name__})"
     missing = [f for f in fields if f not in row]
