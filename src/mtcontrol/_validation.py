@@ -50,7 +50,6 @@ def check_integer(name: str, value, minimum: int, label: str) -> int:
     return int(value)
 
 
-
 def check_seed(name: str, value) -> int:
     """A random seed: an integer ``>= 0``."""
     return check_positive_int(name, value, minimum=0)
@@ -82,6 +81,7 @@ def check_gain_penalty(value, name: str = "gain_penalty") -> float:
     if not (value >= 0 and math.isfinite(value)):
         raise InvalidInputError(f"{name} must be a finite number >= 0, got {value!r}")
     return value
+
 
 def check_sign(value, name: str = "sign") -> int:
     """A loop convention: ``+1`` or ``-1`` (:data:`SIGNS`; integral floats accepted)."""

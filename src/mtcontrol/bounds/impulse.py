@@ -40,6 +40,7 @@ def impulse_lower_bound(targets) -> float:
     spread = float(np.sum((G0 - G0.mean(axis=0)) ** 2))
     return math.sqrt(spread / min(targets[0].p, targets[0].m))
 
+
 def _controller_and_gains(result_or_W, B, C, D, targets):
     """``(W, B, C, D, targets)`` from a FitResult-like object or explicit arrays."""
     if hasattr(result_or_W, "controller") and hasattr(result_or_W, "targets"):
@@ -62,6 +63,7 @@ def _controller_and_gains(result_or_W, B, C, D, targets):
         raise InvalidInputError(f"the controller has {ctrl.m} inputs and {ctrl.p} outputs, the "
                          f"targets {targets[0].m} and {targets[0].p}")
     return ctrl.W, ctrl.B, ctrl.C, D, targets
+
 
 @dataclass(frozen=True)
 class PeakError:

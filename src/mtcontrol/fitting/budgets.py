@@ -40,11 +40,13 @@ BUDGETS = (
     (None, None, 4, 400),
 )
 
+
 def _range(previous, limit) -> str:
     lo = 1 if previous is None else previous + 1
     if limit is None:
         return f">= {lo}"
     return str(lo) if lo == limit else f"{lo}-{limit}"
+
 
 def budget_table() -> str:
     """:data:`BUDGETS` as a text table (used by the docs and ``mtcontrol fit --help``)."""
@@ -58,6 +60,7 @@ def budget_table() -> str:
         if m_max is None:
             prev_n = n_max
     return "\n".join(lines)
+
 
 def default_budget(M: int, N: int) -> tuple[int, int]:
     """Default ``(restarts, maxiter)`` of the ``"multistart"`` method, from :data:`BUDGETS`.
@@ -73,6 +76,7 @@ def default_budget(M: int, N: int) -> tuple[int, int]:
 
 default_budget.__doc__ = default_budget.__doc__.format(
     table="\n".join("        " + line for line in budget_table().splitlines()))
+
 
 def halving_cuts(starts: int, N: int) -> tuple:
     """The fractions of ``maxiter`` at which :func:`mtcontrol.fit` halves the running starts.
@@ -100,6 +104,7 @@ SURVIVORS = (2, 1)
 
 HESSIAN_EVERY = (50, 100)
 
+
 def run_settings(P: int) -> tuple[int, int]:
     """``(survivors, hessian_every)`` of the multistart method.
 
@@ -120,6 +125,7 @@ CLOSED_LOOP_BUDGETS = (
     (20, 32, 400, 300),
     (None, 16, 400, 300),
 )
+
 
 def closed_loop_budget(M: int, N: int, m: int = 1, p: int = 1) -> tuple[int, int, int]:
     """Default budget of :func:`mtcontrol.fit_closed_loop`.

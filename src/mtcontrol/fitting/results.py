@@ -505,6 +505,7 @@ def warn_unconverged(result, stacklevel: int = 3) -> None:
         warnings.warn(f"{type(result).__name__} status {result.status}: {result.message}",
                       ConvergenceWarning, stacklevel=stacklevel)
 
+
 class TaskViews:
     """Gains, equilibria and biases derived from ``pre_activation`` by Theorem 1.
 

@@ -19,9 +19,11 @@ DTYPES = (np.float16, np.float32, np.float64)
 #: Steps of the fixed-point iteration that calibrates the equilibrium.
 _EQUILIBRIUM_STEPS = 200_000
 
+
 def _softplus(s):
     """``log(1 + e^s)`` in the type of ``s`` (``logaddexp`` keeps it exact for large ``s``)."""
     return np.logaddexp(np.zeros_like(s), s)
+
 
 class DiscreteController:
     """The network as a sampled controller with state and arithmetic in ``dtype``.

@@ -26,6 +26,7 @@ def _uncontrollable_mode(A, B, tol=1e-9):
             return lam
     return None
 
+
 def lqg_controller(plant, *, Q=None, R=None, process_noise=None, measurement_noise=None,
                    name=None) -> control.StateSpace:
     """The observer-based (LQG) output-feedback controller of a plant.

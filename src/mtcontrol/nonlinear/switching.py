@@ -560,6 +560,7 @@ def check_segments(tasks, switch_times, t_end, M: int):
                                 f"t_end = {t_end:g}), got {switch_times.tolist()}")
     return tasks, switch_times, t_end
 
+
 class SwitchingRun(control.TimeResponseData):
     """The result of a switching run, a ``control.TimeResponseData``.
 
@@ -666,6 +667,7 @@ class SwitchingRun(control.TimeResponseData):
         """The network's absolute state, ``(N, K)``."""
         return self.x[self.nplant:]
 
+
 def desired_response(t, y) -> control.TimeResponseData:
     """The switching run with the desired controllers.
 
@@ -687,6 +689,7 @@ def desired_response(t, y) -> control.TimeResponseData:
                                     output_labels=signal_labels("y", y.shape[0]),
                                     title="Task switching, desired controllers",
                                     sysname="desired_run", plot_inputs=False)
+
 
 def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_times, t_end,
                       *, impulse=0.0, input=0, controllers=None, points=400,
@@ -822,6 +825,7 @@ def simulate_segments(neural: NeuralController, biases, plants, tasks, switch_ti
                                                          impulse, input, points))
     return run
 
+
 def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
     """The switching run with linear controllers.
 
@@ -852,7 +856,6 @@ def linear_switching(plants, controllers, tasks, edges, impulse, input, points):
         ts.append(t)
         ys.append(out)
     return np.concatenate(ts), np.vstack(ys).T
-
 
 
 def tracking(run: SwitchingRun, *, settle=1.0) -> dict:

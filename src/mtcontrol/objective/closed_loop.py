@@ -40,6 +40,7 @@ from .terms import is_prepared, prepare_targets, resolve_weights
 
 __all__ = ["ClosedLoopObjective"]
 
+
 @dataclass(frozen=True)
 class _Group:
     """Tasks whose loops have equal sizes, with their constant matrices stacked.

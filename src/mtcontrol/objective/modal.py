@@ -41,9 +41,11 @@ FAST_RTOL = 0.1
 
 FAST_ERROR = 4.0
 
+
 def fast_doubt(magnitude, stiffness):
     """The error estimate of an eigenbasis value (:data:`FAST_ERROR`)."""
     return FAST_ERROR * _EPS * magnitude * stiffness
+
 
 def stiffness(A, lam):
     """``||A||_F / min |Re lam|`` over the last two axes (``lam`` the eigenvalues)."""
@@ -57,6 +59,7 @@ ACCURATE_RTOL = 1e-6
 #: Relative tolerance of the consistency test on each task's H2 terms (see
 #: :meth:`MultiTaskObjective.evaluate`).
 CONSISTENCY_TOL = 1e-9
+
 
 def eig_with_inverse(A):
     """Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``.
@@ -90,6 +93,7 @@ def eig_with_inverse(A):
         cond = np.sqrt(V.shape[-1] * np.einsum("...ij,...ij->...", Vi, Vi))
     return lam, V, np.swapaxes(VinvT, -1, -2), np.where(np.isfinite(cond), cond, np.inf)
 
+
 def _embed(R):
     """The real matrix ``E`` (..., 2b, 2c) with ``Z.view(float) @ E = (Z @ R).view(float)``.
 
@@ -104,9 +108,11 @@ def _embed(R):
     np.multiply(R, 1j, out=E[..., 1, :])
     return E.view(float).reshape(R.shape[:-2] + (2 * b, 2 * c))
 
+
 def _times(Z, R):
     """``Z @ R`` for complex stacks, through :func:`_embed`."""
     return (np.ascontiguousarray(Z).view(float) @ _embed(R)).view(complex)
+
 
 def _real_part_right(R):
     """The real ``F`` (..., 2b, c) with ``Z.view(float) @ F = Re(Z @ R)``."""
@@ -116,6 +122,7 @@ def _real_part_right(R):
     np.negative(R.imag, out=F[..., 1, :])
     return F.reshape(R.shape[:-2] + (2 * b, c))
 
+
 def _outer_sum(a, b, out=None):
     """``a^T b`` for stacks whose first matrix dimension is small (``m`` or ``p``), as
     a sum of outer products (cheaper than a product for stacks of tiny matrices)."""
@@ -123,6 +130,7 @@ def _outer_sum(a, b, out=None):
     for j in range(1, a.shape[-2]):
         out += a[..., j, :, None] * b[..., j, None, :]
     return out
+
 
 def terms_consistent(h2, S12, S22):
     """Whether ``J = h2 - 2 S12 + S22`` is a trustworthy H2 error.
@@ -136,6 +144,7 @@ def terms_consistent(h2, S12, S22):
     scale = h2 + np.abs(S22) + 2.0 * np.abs(S12)
     tol = CONSISTENCY_TOL * scale
     return (S22 >= -tol) & (S12 * S12 <= h2 * np.maximum(S22, 0.0) + tol * scale)
+
 
 @dataclass(frozen=True)
 class ModalGroup:
@@ -171,6 +180,7 @@ class ModalGroup:
         return cls(np.asarray(tasks), mu, b_i, c_i,
                    pair_map.reshape(2 * N, 2 * (n + N) * N), shift)
 
+
 def modal_controllability_terms(group, lam, VinvT, B, out=None):
     """The controllability side of a group's terms in the eigenbases.
 
@@ -194,6 +204,7 @@ def modal_controllability_terms(group, lam, VinvT, B, out=None):
     X_all = _outer_sum(rb, rb[..., n:], out=out)
     X_all *= neg_inv
     return rb, X_all, neg_inv
+
 
 def modal_terms(group, lam, V, Vinv, B, C):
     """Terms of a group of same-size tasks for a batch, in the eigenbases.

@@ -38,6 +38,7 @@ class PreparedTarget:
         """``||Sigma^D||_H2^2``."""
         return self.gramian.h2
 
+
 def is_prepared(targets) -> bool:
     """Whether ``targets`` are :class:`PreparedTarget` s already (then nothing is redone)."""
     return bool(targets) and all(isinstance(t, PreparedTarget) for t in targets)
@@ -52,6 +53,7 @@ def prepare_targets(targets) -> list[PreparedTarget]:
     if is_prepared(targets):
         return list(targets)
     return [PreparedTarget(A, B, C, gramian(A, B, C)) for A, B, C in targets]
+
 
 def resolve_weights(weights, targets) -> np.ndarray:
     """Per-task weights ``w_i`` as an (M,) array.
@@ -85,6 +87,7 @@ def resolve_weights(weights, targets) -> np.ndarray:
             f"weights[{bad[0]}] = {float(w[bad[0]])!r} is not a positive finite number")
     return w
 
+
 def check_parameters(W, B, C, D, targets):
     """Validate controller parameters against prepared targets; return float64 copies."""
     W = np.asarray(W, dtype=float)
@@ -108,10 +111,12 @@ def check_parameters(W, B, C, D, targets):
                                 f"{float(D[(D < 0) | (D > 1)][0])!r}")
     return W, B, C, D
 
+
 def task_terms(t: PreparedTarget, A_L, B, C):
     """H2 error of one task, its error estimate and the blocks that Theorem 2 needs."""
     e = h2_error(t.gramian, A_L, B, C, gradient=True)
     return e.value, e.error, *e.gradient
+
 
 def linearizations(W, D):
     N = W.shape[0]

@@ -69,6 +69,7 @@ SPECTRAL_OVERHEAD = 1.5e6
 #: the unit in which a Steihaug step's products are compared with them.
 FACTORIZATIONS_PER_STEP = 3.5
 
+
 @dataclass(frozen=True)
 class Arrow:
     """An arrow structure: ``shared`` leading parameters, then blocks of ``block``."""

@@ -64,7 +64,6 @@ def box_stats(values) -> dict:
             "mean": float(x.mean()), "count": int(x.size)}
 
 
-
 def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str | None = None,
              reference=None, path=None) -> Figure:
     """A box plot per group, in the format of the paper's Figures 3 and 4.
