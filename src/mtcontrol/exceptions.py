@@ -34,7 +34,10 @@ class TaskError(MtcontrolError, RuntimeError):
 
 
 class ClusterError(MtcontrolError, RuntimeError):
-    """A Dask cluster cannot be reached, has no workers left, or lost its scheduler."""
+    """A Dask cluster failed the sweep.
+
+    A Dask cluster cannot be reached, has no workers left, or lost its scheduler.
+    """
 
 
 class MissingDependencyError(MtcontrolError, ImportError):

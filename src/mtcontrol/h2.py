@@ -271,7 +271,9 @@ def _trace_dd(L, X, R):
 
 @dataclass(frozen=True)
 class Gramian:
-    """The controllability Gramian of a fixed system, refined, and its squared H2 norm.
+    """The refined controllability Gramian of a fixed system.
+
+    The controllability Gramian of a fixed system, refined, and its squared H2 norm.
 
     Attributes
     ----------
@@ -298,7 +300,9 @@ class Gramian:
 
 
 def gramian(A, B, C, *, solver="scipy") -> Gramian:
-    """:class:`Gramian` of ``(A, B, C)`` (Hurwitz ``A``), on its balanced realization.
+    """The :class:`Gramian` of ``(A, B, C)``.
+
+    :class:`Gramian` of ``(A, B, C)`` (Hurwitz ``A``), on its balanced realization.
 
     Parameters
     ----------

@@ -1,4 +1,6 @@
-"""General numerics of linear time-invariant systems ``(A, B, C)`` with zero feedthrough.
+"""General numerics of linear time-invariant systems.
+
+General numerics of linear time-invariant systems ``(A, B, C)`` with zero feedthrough.
 
 Nothing here is specific to the paper: Gramians by Lyapunov equations, balanced
 minimal realizations (square-root method), the H-infinity norm, the peak of the impulse
@@ -108,7 +110,9 @@ class BalancedRealization:
 
 
 def balanced_realization(A, B, C, *, rtol=HSV_RTOL) -> BalancedRealization:
-    """Balanced minimal realization by the square-root method (Tombs and Postlethwaite).
+    """Balanced minimal realization by the square-root method.
+
+    Balanced minimal realization by the square-root method (Tombs and Postlethwaite).
 
     With Gramian factors ``P = Lc Lc^T`` and ``Q = Lo Lo^T`` (:func:`_psd_factor`) and
     the SVD ``Lo^T Lc = U S V^T``, the Hankel singular values are ``diag(S)``; those at
@@ -388,7 +392,9 @@ def spectral_abscissa(loop) -> float:
 
 
 def hurwitz(abscissa, shift=0.0):
-    """Whether spectral abscissae are those of Hurwitz matrices: the package's one test.
+    """Whether spectral abscissae are Hurwitz: the one test.
+
+    Whether spectral abscissae are those of Hurwitz matrices: the package's one test.
 
     A matrix counts as Hurwitz when its eigenvalues lie left of ``shift -
     HURWITZ_MARGIN`` (``HURWITZ_MARGIN`` of ``mtcontrol._defaults``, 1e-9): a pole

@@ -67,7 +67,7 @@ def _controller_and_gains(result_or_W, B, C, D, targets):
 
 @dataclass(frozen=True)
 class PeakError:
-    """The peak impulse-response error ``J_2`` of a controller (:func:`impulse_peak_error`).
+    """The peak impulse-response error ``J_2`` of a controller.
 
     Attributes
     ----------
@@ -86,7 +86,7 @@ class PeakError:
 
 
 def impulse_peak_error(result_or_W, B=None, C=None, D=None, targets=None) -> PeakError:
-    """The peak impulse-response error ``J_2`` of a controller, per task and summed.
+    """The peak impulse-response error ``J_2`` of a controller.
 
     ``J_2 = sum_i sup_{t >= 0} ||g_i^D(t) - g_i^L(t)||_2``.
 

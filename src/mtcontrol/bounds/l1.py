@@ -3,6 +3,12 @@
 First-order SISO targets ``(a_i, b_i, c_i)`` with ``a_i < 0``, ``r_i = b_i c_i > 0`` and a
 first-order controller; ``J_1`` is the sum of the L1 norms of the impulse-response
 errors, evaluated in closed form by :func:`l1_error`.
+
+Theorem 5 is a valid lower bound on the problem it relaxes (free poles ``x_i < 0``),
+tight for ``M = 2`` except when ``r_l / r_j`` exceeds :data:`RHO_STAR` and ``A(j, l)``
+is the smallest of its three terms; for the neural controller itself, whose poles
+``-1 + D_i W`` all lie on one side of ``-1``, it is a lower bound and often strictly
+below the infimum (see :class:`ScalarL1Bound`).
 """
 
 from __future__ import annotations
@@ -57,7 +63,7 @@ def _A(j, l, a, r):
 
 @dataclass(frozen=True)
 class ScalarL1Bound:
-    """Theorem 5 evaluated on first-order SISO targets (see :func:`scalar_l1_lower_bound`).
+    """Theorem 5 evaluated on first-order SISO targets.
 
     Attributes
     ----------
@@ -107,7 +113,9 @@ class ScalarL1Bound:
 
 
 def scalar_l1_lower_bound(targets) -> ScalarL1Bound:
-    """Theorem 5: a lower bound on ``inf J_1`` for a first-order controller (``N = 1``).
+    """Theorem 5: a lower bound on ``inf J_1`` for ``N = 1``.
+
+    Theorem 5: a lower bound on ``inf J_1`` for a first-order controller (``N = 1``).
 
     ``J_1 = sum_i ||Sigma_i^D - Sigma_i^L||_1`` (L1 norms of the impulse-response
     errors).  For targets ``(a_i, b_i, c_i)`` with ``a_i < 0`` and ``r_i = b_i c_i > 0``,

@@ -1,35 +1,23 @@
-"""Bounds on the multi-task problem: Theorems 3, 4 and 5 of the paper (Section 4).
+"""Theorem 3: an upper bound on the multi-task cost.
 
-Upper bound (Theorem 3), :func:`upper_bound`
-    Balanced truncation of the parallel system ``Sigma_ext`` (all targets side by side,
-    shared input, ``p M`` outputs) to the controller order ``N``.  The bound is
-    constructive: ``-I + D W = A11^B``, ``B = B1^B`` and ``C`` the average output block
-    of ``C1^B`` is a controller whose cost the bound claims to exceed, so the result
-    carries that controller (:class:`Construction`) and its actual cost.
+:func:`upper_bound` balances and truncates the parallel system ``Sigma_ext`` (all
+targets side by side, shared input, ``p M`` outputs) to the controller order ``N``.  The
+bound is constructive: ``-I + D W = A11^B``, ``B = B1^B`` and ``C`` the average output
+block of ``C1^B`` is a controller whose cost the bound claims to exceed, so the result
+carries that controller (:class:`Construction`) and its actual cost.
+:func:`trivial_bound` is the cost of the zero controller.  Theorem 4 is
+:mod:`mtcontrol.bounds.impulse`, Theorem 5 :mod:`mtcontrol.bounds.l1`.
 
-Lower bound on ``J_2`` (Theorem 4), :func:`impulse_lower_bound`
-    ``J_2 = sum_i sup_t ||g_i^D(t) - g_i^L(t)||_2`` (peak impulse-response error,
-    induced 2-norm), evaluated for a controller by :func:`impulse_peak_error`.
-
-Lower bound on ``J_1`` (Theorem 5), :func:`scalar_l1_lower_bound`
-    First-order SISO targets and ``N = 1`` (:mod:`mtcontrol.bounds.l1`, re-exported here).
-
-What numerical checks of the printed statements found (the documentation's "Notes on
-the paper" gives the evidence):
-
-* Theorem 3 as printed is not a bound for every target set: with several inputs or
-  several outputs per target, already at ``M = 1``, ``N = 1``, the optimum itself can
-  lie above it.  Its ``J^B`` takes the H-infinity norm of ``Sigma_aux`` built on
-  ``A^B``; the balanced-truncation error is governed by the same system built on
-  ``(A^B)^T``, and :func:`upper_bound` offers that reading (``reading="transposed"``,
-  this project's result) and a fully proven one (``reading="rigorous"``).  On the
-  paper's random sets the printed bound usually lies above the trivial bound
-  (:attr:`UpperBound.vacuous`); :attr:`UpperBound.useful` is the smaller of the two.
-* Theorem 5 is a valid lower bound on the problem it relaxes (free poles ``x_i < 0``),
-  tight for ``M = 2`` except when ``r_l / r_j`` exceeds ``RHO_STAR`` (about 5.357) and
-  ``A(j, l)`` is the smallest of its three terms; for the neural controller itself,
-  whose poles ``-1 + D_i W`` all lie on one side of ``-1``, it is a lower bound and
-  often strictly below the infimum (see :class:`ScalarL1Bound`).
+What numerical checks of the printed statement found (the documentation's "Notes on
+the paper" gives the evidence): Theorem 3 as printed is not a bound for every target
+set: with several inputs or several outputs per target, already at ``M = 1``,
+``N = 1``, the optimum itself can lie above it.  Its ``J^B`` takes the H-infinity norm
+of ``Sigma_aux`` built on ``A^B``; the balanced-truncation error is governed by the
+same system built on ``(A^B)^T``, and :func:`upper_bound` offers that reading
+(``reading="transposed"``, this project's result) and a fully proven one
+(``reading="rigorous"``).  On the paper's random sets the printed bound usually lies
+above the trivial bound (:attr:`UpperBound.vacuous`); :attr:`UpperBound.useful` is the
+smaller of the two.
 """
 
 from __future__ import annotations

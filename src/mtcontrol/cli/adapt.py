@@ -1,4 +1,4 @@
-"""``mtcontrol adapt``: fit only the bias of a new task, with ``W``, ``B``, ``C`` fixed."""
+"""``mtcontrol adapt``: fit only the bias of a new task."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``mtcontrol demo``: the paper's Figure 2 example end to end (:func:`mtcontrol.run_demo`)."""
+"""``mtcontrol demo``: the paper's Figure 2 example end to end."""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""``mtcontrol fit``: fit a neural controller to a set of targets, or to closed loops."""
+"""``mtcontrol fit``: fit a neural controller.
+
+``mtcontrol fit``: fit a neural controller to a set of targets, or to closed loops.
+"""
 
 from __future__ import annotations
 

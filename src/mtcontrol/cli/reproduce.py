@@ -1,4 +1,7 @@
-"""``mtcontrol reproduce``: the paper's Figures 3, 4 and 5 as a resumable parallel sweep."""
+"""``mtcontrol reproduce``: the paper's Figures 3, 4 and 5.
+
+``mtcontrol reproduce``: the paper's Figures 3, 4 and 5 as a resumable parallel sweep.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Bias schedules over a plant family and the objectives of one network for the family.
+"""Bias schedules over a plant family and their objectives.
 
 A plant family ``plant_of(theta)`` (a pendulum of length ``theta``, a vehicle at speed
 ``theta``) is served by one network ``W``, ``B``, ``C`` and a *bias schedule*: the
@@ -80,7 +80,9 @@ class Schedule:
         return f"Schedule({self.kind!r}, {self.lo:g}, {self.hi:g})"
 
     def basis(self, thetas) -> np.ndarray:
-        """The basis functions at ``thetas``: (K, size) (Legendre polynomials in ``s``).
+        """The basis functions at ``thetas``, (K, size).
+
+        The basis functions at ``thetas``: (K, size) (Legendre polynomials in ``s``).
 
         Parameters
         ----------
@@ -96,7 +98,7 @@ class Schedule:
         return legendre.legvander(s, self.degree)
 
     def basis_derivative(self, thetas) -> np.ndarray:
-        """The derivatives of the basis functions in ``theta`` at ``thetas``: (K, size).
+        """The basis functions' derivatives at ``thetas``.
 
         Parameters
         ----------
@@ -177,7 +179,7 @@ def lyapunov_trace(A):
 
 
 class CollocationLoops:
-    """The loops of the scheduled network with the plants at collocation parameters.
+    """The scheduled network's loops at collocation parameters.
 
     Loop ``j`` is ``A_n,j = [[A_p, B_p C], [B C_p, -I + D_j W]]`` (the plant in its
     balanced realization, :func:`mtcontrol.h2.balancing_exponents`), ``D_j =
@@ -325,7 +327,10 @@ class ScheduledObjective:
 
     @property
     def coordinates(self):
-        """The base objective's :class:`~mtcontrol.objective.coordinates.NetworkCoordinates`."""
+        """The base objective's coordinates.
+
+        The base objective's :class:`~mtcontrol.objective.coordinates.NetworkCoordinates`.
+        """
         return self.base.coordinates
 
     def split(self, X):

@@ -1,1 +1,1 @@
-"""Fitting the network: open and closed loop, adaptation, starts, budgets, results."""
+"""Fitting the network: open and closed loop, adaptation, results."""

@@ -79,7 +79,9 @@ class BiasObjective:
 
 
 class ClosedLoopBiasObjective:
-    """The closed-loop error of one new task as a function of its pre-activation only.
+    """The closed-loop error of a new task in its bias.
+
+    The closed-loop error of one new task as a function of its pre-activation only.
 
     ``W``, ``B``, ``C`` are held fixed (in their balanced gauge); parameter vectors are
     ``zeta`` (N,) as for :class:`BiasObjective`; the work is done by a one-task
@@ -241,7 +243,9 @@ def _controller_and_starts(result):
 
 def adapt(result, new_target, *, plants=None, restarts=64, seed=0, maxiter=500, z_max=None,
           progress=False) -> AdaptResult:
-    """Fit only the bias of a new task, keeping the controller's ``W``, ``B``, ``C``.
+    """Fit only the bias of a new task.
+
+    Fit only the bias of a new task, keeping the controller's ``W``, ``B``, ``C``.
 
     Parameters
     ----------

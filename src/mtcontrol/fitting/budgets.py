@@ -49,7 +49,10 @@ def _range(previous, limit) -> str:
 
 
 def budget_table() -> str:
-    """:data:`BUDGETS` as a text table (used by the docs and ``mtcontrol fit --help``)."""
+    """:data:`BUDGETS` as a text table.
+
+    :data:`BUDGETS` as a text table (used by the docs and ``mtcontrol fit --help``).
+    """
     lines = ["N       M       restarts  maxiter"]
     prev_n, prev_m = None, {}
     for n_max, m_max, restarts, maxiter in BUDGETS:
@@ -63,7 +66,9 @@ def budget_table() -> str:
 
 
 def default_budget(M: int, N: int) -> tuple[int, int]:
-    """Default ``(restarts, maxiter)`` of the ``"multistart"`` method, from :data:`BUDGETS`.
+    """Default ``(restarts, maxiter)`` of the multistart method.
+
+    Default ``(restarts, maxiter)`` of the ``"multistart"`` method, from :data:`BUDGETS`.
 
     ::
 
@@ -79,7 +84,9 @@ default_budget.__doc__ = default_budget.__doc__.format(
 
 
 def halving_cuts(starts: int, N: int) -> tuple:
-    """The fractions of ``maxiter`` at which :func:`mtcontrol.fit` halves the running starts.
+    """The fractions of ``maxiter`` at which starts are halved.
+
+    The fractions of ``maxiter`` at which :func:`mtcontrol.fit` halves the running starts.
 
     With more than 16 starts and ``N > 2`` the first cut comes after 10 % of the
     iterations (:data:`~mtcontrol.optimize.drivers.EARLY_HALVING_CUTS`), else after 20 %

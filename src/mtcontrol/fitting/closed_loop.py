@@ -1,4 +1,6 @@
-"""The closed-loop-aware fit: neural controllers whose closed loops match the desired ones.
+"""The closed-loop-aware fit.
+
+The closed-loop-aware fit: neural controllers whose closed loops match the desired ones.
 
 The paper fits the controllers alone and gives no closed-loop stability guarantee: a
 small H2 error of the controller does not keep the loop stable (for the Fig. 2 plants at
@@ -84,7 +86,9 @@ POLISH_ITER = 300
 
 
 def stabilize(objective: ClosedLoopObjective, theta, *, stage_iter, max_stages, callback):
-    """Continuation in the stability shift from a point whose loops may be unstable.
+    """Bring a point into the stable set by continuation.
+
+    Continuation in the stability shift from a point whose loops may be unstable.
 
     With ``alpha`` the largest pole real part of the neural loops, the objective shifted
     by ``s > alpha`` is finite.  Its matching term alone can settle with a weakly
@@ -193,7 +197,9 @@ def fit_closed_loop(targets, plants, N, *, seed=0, restarts=None, maxiter=None,
                     search_gain_penalty=SEARCH_GAIN_PENALTY, init=None, progress=False,
                     stage_iter=30, max_stages=12, open_loop_maxiter=None,
                     dynamic_range_slack=None, sign=1) -> FitResult:
-    """Fit the neural controller so that its closed loops match the desired closed loops.
+    """Fit the neural controller to the desired closed loops.
+
+    Fit the neural controller so that its closed loops match the desired closed loops.
 
     Minimizes the :class:`ClosedLoopObjective` (the H2 distance between the loop of
     plant ``i`` with target ``i`` and the loop of plant ``i`` with the linearized neural

@@ -104,7 +104,9 @@ class PaperCoordinates:
 def fit(targets, N, *, seed=0, method=DEFAULT_METHOD, maxiter=None, restarts=None,
         weights=None, z_max=Z_MAX, gain_penalty=None, init=None, plants=None, progress=False,
         max_memory="auto", sign=None) -> FitResult:
-    """Fit a neural controller of order ``N`` whose linearizations match ``targets``.
+    """Fit a neural controller of order ``N`` to the targets.
+
+    Its linearizations about the tasks' equilibria are fitted to ``targets``.
 
     Parameters
     ----------

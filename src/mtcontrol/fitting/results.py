@@ -455,7 +455,9 @@ _NOT_CONVERGED = {"maxiter": 1, "stalled": 5, "pruned": 6}
 
 
 def stop_status(converged, reason=None, nit=0, maxiter=None) -> tuple[int, str]:
-    """``(status, message)`` of a result from the optimizer's verdict on its kept run.
+    """``(status, message)`` from the optimizer's verdict.
+
+    ``(status, message)`` of a result from the optimizer's verdict on its kept run.
 
     Parameters
     ----------
@@ -590,7 +592,9 @@ class _Persistent:
 
 @dataclass
 class FitResult(TaskViews, _Persistent):
-    """The outcome of :func:`mtcontrol.fit` (and of :func:`mtcontrol.fit_closed_loop`).
+    """The outcome of a fit.
+
+    The outcome of :func:`mtcontrol.fit` (and of :func:`mtcontrol.fit_closed_loop`).
 
     Attributes
     ----------
@@ -669,7 +673,9 @@ class FitResult(TaskViews, _Persistent):
         return {"W": c.W, "B": c.B, "C": c.C, "pre_activation": self.pre_activation}
 
     def rescaled(self, S) -> FitResult:
-        """The equivalent controller in the coordinates scaled by a positive diagonal ``S``.
+        """The equivalent controller rescaled by a diagonal ``S``.
+
+        The equivalent controller in the coordinates scaled by a positive diagonal ``S``.
 
         ``(W, B, C) -> (S^-1 W S, S^-1 B, C S)``; the pre-activations ``z_i``, and with
         them ``D_i`` and ``x_eq,i``, are kept, and the biases follow from Theorem 1
@@ -716,7 +722,9 @@ class FitResult(TaskViews, _Persistent):
 
     def to_nlsys(self, task=0, *, inputs=None, outputs=None, states=None, name=None,
                  sign=None) -> NeuralIOSystem:
-        """The fitted network as a ``control.NonlinearIOSystem`` whose task is a parameter.
+        """The fitted network as a ``control.NonlinearIOSystem``.
+
+        The fitted network as a ``control.NonlinearIOSystem`` whose task is a parameter.
 
         The state is the network's absolute state (start at ``x_eq[task]``), the input
         the plant output ``y`` and the output the command ``u = sign (C x - C x_eq,j)``

@@ -1,4 +1,6 @@
-"""The neural controller of the paper, its equilibria, linearization and Theorem 1.
+"""The neural controller of the paper and Theorem 1.
+
+The neural controller of the paper, its equilibria, linearization and Theorem 1.
 
 The controller (paper eq. 1) is the softplus recurrent network::
 
@@ -67,7 +69,9 @@ def _as_matrix(value, name, shape=None):
 
 
 class NeuralController:
-    """The softplus recurrent controller ``x' = -x + Phi(W x + d) + B u``, ``y = C x``.
+    """The softplus recurrent controller of the paper.
+
+    The softplus recurrent controller ``x' = -x + Phi(W x + d) + B u``, ``y = C x``.
 
     Parameters
     ----------
@@ -308,7 +312,9 @@ class NeuralController:
 
     # -- linearization and Theorem 1 ---------------------------------------------------
     def gains(self, d, x_eq=None) -> np.ndarray:
-        """The diagonal of ``D = diag(phi_d(W x_eq + d))`` at the equilibrium for ``d``.
+        """The gains ``D`` at the equilibrium for ``d``.
+
+        The diagonal of ``D = diag(phi_d(W x_eq + d))`` at the equilibrium for ``d``.
 
         Parameters
         ----------
@@ -342,7 +348,9 @@ class NeuralController:
         return -np.eye(self.N) + np.asarray(D, dtype=float)[:, None] * self.W
 
     def linearize(self, d, x_eq=None, name=None) -> control.StateSpace:
-        """The linearization ``(-I + D W, B, C)`` about the equilibrium for ``d`` (equation 3).
+        """The linearization about the equilibrium for ``d``.
+
+        The linearization ``(-I + D W, B, C)`` about the equilibrium for ``d`` (equation 3).
 
         It lives in deviation coordinates ``dx = x - x_eq``, ``dy = y - C x_eq``.
 
@@ -391,7 +399,9 @@ class NeuralController:
         return self.bias_for_pre_activation(logit(D))
 
     def bias_for_pre_activation(self, z):
-        """Theorem 1 in the pre-activation coordinate: ``x_eq = Phi(z)``, ``d = z - W x_eq``.
+        """Theorem 1 in the pre-activation coordinate.
+
+        Theorem 1 in the pre-activation coordinate: ``x_eq = Phi(z)``, ``d = z - W x_eq``.
 
         Parameters
         ----------

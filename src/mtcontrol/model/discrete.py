@@ -1,4 +1,6 @@
-"""The fitted network as a sampled controller, in the precision hardware runs it.
+"""The fitted network as a sampled controller.
+
+The fitted network as a sampled controller, in the precision hardware runs it.
 """
 
 from __future__ import annotations
@@ -141,7 +143,10 @@ class DiscreteController:
         return best
 
     def to_dict(self) -> dict:
-        """The arrays as lists (what a microcontroller needs), with ``dt`` and the type."""
+        """The arrays as lists, with ``dt`` and the type.
+
+        The arrays as lists (what a microcontroller needs), with ``dt`` and the type.
+        """
         return {"dtype": self.dtype.__name__, "dt": self.dt, "method": "rk4",
                 "W": self.W.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
                 "biases": self.biases.tolist(), "offsets": self.offsets.tolist(),

@@ -93,7 +93,9 @@ def loop_matrices(plant: Plant, A_K, B_K, C_K):
 
 
 def feedback_loop(plant, controller, name=None, *, sign=1) -> control.StateSpace:
-    """The loop of Figure 2: plant and linear controller, impulse in ``w``, output ``y``.
+    """The loop of Figure 2 with a linear controller.
+
+    The loop of Figure 2: plant and linear controller, impulse in ``w``, output ``y``.
 
     Parameters
     ----------
@@ -382,7 +384,7 @@ def loops(result, plants, *, sign=None) -> list:
 
 
 def loop_errors(result, plants, *, sign=None) -> dict:
-    """Per-loop closed-loop diagnostics of a :class:`~mtcontrol.fitting.results.FitResult`.
+    """Per-loop closed-loop diagnostics of a fit.
 
     For every task: the squared H2 distance between the desired loop (plant with
     target) and the linearized neural loop, its ratio to the desired loop's squared
@@ -450,7 +452,9 @@ def _loop_peaks(plant, neural: NeuralController, D, T, sign=1):
 
 
 def dynamic_range_estimate(plant, neural: NeuralController, D, T, *, sign=1) -> float:
-    """A linear estimate of a loop's dynamic range (:func:`mtcontrol.linear_range`).
+    """A linear estimate of a loop's dynamic range.
+
+    A linear estimate of a loop's dynamic range (:func:`mtcontrol.linear_range`).
 
     The linear range ends where the pre-activation excursion ``max_h |(W dx)_h|`` reaches
     a few 1e-3 (the measured 1% point on the Fig. 2 fits), so the dynamic range is about

@@ -77,7 +77,9 @@ def read_target_objects(path, kind: str = "target") -> list[dict]:
 
 
 def load_plants(path) -> list[Plant]:
-    """Read and validate plants from a JSON file (the targets' schema; stable or not).
+    """Read and validate plants from a JSON file.
+
+    Read and validate plants from a JSON file (the targets' schema; stable or not).
 
     Parameters
     ----------
@@ -130,7 +132,10 @@ def _shape(value, row=False) -> tuple[int, int]:
 
 
 def targets_from_objects(objects, path) -> list[Target]:
-    """Targets validated from the objects :func:`read_target_objects` read from ``path``."""
+    """Targets validated from parsed target objects.
+
+    Targets validated from the objects :func:`read_target_objects` read from ``path``.
+    """
     try:
         return as_targets(objects)
     except ValueError as exc:
@@ -161,7 +166,9 @@ def save_targets(path, targets) -> Path:
 
 
 def load_target(path) -> Target:
-    """The single target of a JSON file (one ``{A, B, C}`` object or a one-element list).
+    """The single target of a JSON file.
+
+    The single target of a JSON file (one ``{A, B, C}`` object or a one-element list).
 
     Raises
     ------

@@ -1,4 +1,6 @@
-"""Target systems: the desired linear controllers ``Sigma_i^D = (A_i, B_i, C_i)``.
+"""Target systems: the desired linear controllers.
+
+Target systems: the desired linear controllers ``Sigma_i^D = (A_i, B_i, C_i)``.
 
 Targets may be given as :class:`control.StateSpace`, :class:`scipy.signal.StateSpace`,
 :class:`control.TransferFunction` or ``(A, B, C)`` tuples.  :func:`as_targets` turns any
@@ -122,7 +124,9 @@ def _non_numeric(arr) -> str:
 
 
 def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
-    """Validate one continuous-time, strictly proper system as a float64 :class:`Target`.
+    """Validate one strictly proper system as a :class:`Target`.
+
+    Validate one continuous-time, strictly proper system as a float64 :class:`Target`.
 
     The one validator of every system the package takes: targets (``stable=True``),
     plants and controllers of loops (``stable=False``).
@@ -208,7 +212,9 @@ def as_system(system, label: str = "system", *, stable: bool = True) -> Target:
 
 
 def as_target(system, label: str = "target") -> Target:
-    """Validate one target (stable, strictly proper): :func:`as_system` with ``stable=True``.
+    """Validate one target: stable and strictly proper.
+
+    Validate one target (stable, strictly proper): :func:`as_system` with ``stable=True``.
 
     Parameters
     ----------
@@ -225,7 +231,9 @@ def as_target(system, label: str = "target") -> Target:
 
 
 class Plant(Target):
-    """A validated plant ``(A, B, C)`` (strictly proper, continuous time, any stability).
+    """A validated plant ``(A, B, C)``, stable or not.
+
+    A validated plant ``(A, B, C)`` (strictly proper, continuous time, any stability).
 
     Parameters
     ----------
@@ -239,7 +247,9 @@ class Plant(Target):
 
 
 def as_plant(system, label: str = "plant") -> Plant:
-    """Validate a plant: like a target, but it may be unstable (that is why it is controlled).
+    """Validate a plant: a target that may be unstable.
+
+    Validate a plant: like a target, but it may be unstable (that is why it is controlled).
 
     Parameters
     ----------
@@ -256,7 +266,9 @@ def as_plant(system, label: str = "plant") -> Plant:
 
 
 def as_targets(targets: Sequence) -> list[Target]:
-    """Validate a set of targets (see :func:`as_target`) with common input/output sizes.
+    """Validate a set of targets with common sizes.
+
+    Validate a set of targets (see :func:`as_target`) with common input/output sizes.
 
     Parameters
     ----------
@@ -396,7 +408,9 @@ def _random_target(n: int, m: int, p: int, rng: np.random.Generator) -> Target:
 def random_targets(
     M: int, n: int = 2, *, inputs: int = 1, outputs: int = 1, seed=0
 ) -> list[control.StateSpace]:
-    """Draw ``M`` random stable, strictly proper systems as python-control's ``rss`` does.
+    """Draw ``M`` random stable, strictly proper systems.
+
+    Draw ``M`` random stable, strictly proper systems as python-control's ``rss`` does.
 
     The distribution is that of :func:`control.rss` (and MATLAB's ``rss``) with
     ``strictly_proper=True``: poles ``-exp(randn)`` (60 %) or complex pairs

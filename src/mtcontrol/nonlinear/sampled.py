@@ -1,4 +1,6 @@
-"""The fitted network as a sampled controller, in the precision hardware runs it.
+"""The sampled network in closed loop, in a given precision.
+
+The fitted network as a sampled controller, in the precision hardware runs it.
 
 :class:`DiscreteController` (from :meth:`mtcontrol.FitResult.discretize`) holds the
 network's *absolute* state ``x`` -- not its deviation from ``x_eq`` -- in a chosen
@@ -39,7 +41,9 @@ def _plant_step(plant, dt):
 
 def simulate_discrete(controller: DiscreteController, plant, task, impulse, t_end, *,
                       input=0, digits=None, blowup=1e6, sign=1):
-    """The sampled-data loop: the plant (exact ZOH, float64) with the discrete network.
+    """Simulate the sampled-data loop.
+
+    The sampled-data loop: the plant (exact ZOH, float64) with the discrete network.
 
     At every sample the plant output ``y = C_p x_p`` enters the network, whose state
     advances by :meth:`DiscreteController.step`; the command ``C x - offset`` (converted

@@ -48,7 +48,9 @@ def _blowup_event(n_p, limit):
 def nonlinear_impulse_response(plant, neural: NeuralController, d, T, *, size=1e-3,
                                input=0, x_eq=None, rtol=SIM_RTOL, atol=SIM_ATOL, blowup=BLOWUP,
                                method=STIFF_METHOD, sign=1):
-    """Impulse response of the loop with the *nonlinear* neural controller, per unit size.
+    """Impulse response of the loop with the nonlinear network.
+
+    Impulse response of the loop with the *nonlinear* neural controller, per unit size.
 
     The loop is ``x_p' = A_p x_p + B_p (C x - C x_eq + w)``,
     ``x' = -x + Phi(W x + d) + B C_p x_p``, started at rest (``x_p = 0``,

@@ -1,4 +1,6 @@
-"""The multi-task objective batched over parameter vectors, in the optimizer's coordinates.
+"""The multi-task objective batched over parameter vectors.
+
+The multi-task objective batched over parameter vectors, in the optimizer's coordinates.
 
 :class:`MultiTaskObjective` evaluates the cost of paper eq. (5) and its Theorem 2
 gradient (the reference implementation is :func:`mtcontrol.objective.reference.cost_and_gradient`)
@@ -41,7 +43,9 @@ PARAMETER_LIMIT = 1e100
 
 
 class MultiTaskObjective(CoordinateViews):
-    """The weighted multi-task cost in the optimizer's coordinates, for many parameter sets.
+    """The weighted multi-task cost for many parameter sets.
+
+    The weighted multi-task cost in the optimizer's coordinates, for many parameter sets.
 
     A parameter vector ``theta`` stacks ``W`` (N*N, row major), ``B`` (N*m), ``C`` (p*N)
     and an (M, N) block ``zeta``.  The pre-activations are

@@ -1,4 +1,6 @@
-"""The closed-loop objective: the multi-task H2 distance between desired and neural loops.
+"""The closed-loop objective.
+
+The closed-loop objective: the multi-task H2 distance between desired and neural loops.
 
 Side by side with :mod:`mtcontrol.objective.batched` (the paper's objective on the
 controllers), :class:`ClosedLoopObjective` compares the closed loops of each plant with

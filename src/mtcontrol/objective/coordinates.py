@@ -85,7 +85,10 @@ class NetworkCoordinates:
         return self.z_max * np.tanh(zeta / self.z_max)
 
     def zeta_from_z(self, z):
-        """Inverse of :meth:`z_from_zeta`; ``z`` is clipped just inside ``(-z_max, z_max)``."""
+        """The inverse of :meth:`z_from_zeta`.
+
+        Inverse of :meth:`z_from_zeta`; ``z`` is clipped just inside ``(-z_max, z_max)``.
+        """
         z = np.asarray(z, dtype=float)
         if np.isinf(self.z_max):
             return z.copy()

@@ -62,7 +62,9 @@ CONSISTENCY_TOL = 1e-9
 
 
 def eig_with_inverse(A):
-    """Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``.
+    """Batched eigendecompositions with inverses and conditions.
+
+    Batched eigendecomposition ``A = V diag(lam) V^-1`` and the condition of ``V``.
 
     ``lam`` and ``V`` are complex; ``V^-1`` is returned as the transpose of the
     C-contiguous ``inv(V^T)`` (the back transformation of the gradient multiplies by
@@ -148,7 +150,9 @@ def terms_consistent(h2, S12, S22):
 
 @dataclass(frozen=True)
 class ModalGroup:
-    """Targets of one state size ``n`` in their eigenbases, for a controller of order N.
+    """Targets of one state size in their eigenbases.
+
+    Targets of one state size ``n`` in their eigenbases, for a controller of order N.
 
     ``A_i = U diag(mu) U^-1``: ``mu`` (G, n), ``b_i = U^-1 B_i`` (G, n, m) and
     ``c_i = C_i U`` (G, p, n), for the targets ``tasks``.  The denominators of the

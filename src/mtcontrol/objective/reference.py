@@ -1,4 +1,6 @@
-"""The multi-task H2 objective (paper, equation 5) and its gradient (Theorem 2).
+"""The multi-task H2 objective and its gradient.
+
+The multi-task H2 objective (paper, equation 5) and its gradient (Theorem 2).
 
 For targets ``Sigma_i^D = (A_i, B_i, C_i)`` and linearizations
 ``Sigma_i^L = (-I + D_i W, B, C)`` the cost is::
@@ -49,7 +51,9 @@ __all__ = ["cost_and_gradient", "evaluate_cost", "task_costs"]
 
 
 def evaluate_cost(W, B, C, D, targets, *, weights=None) -> CostEvaluation:
-    """Multi-task cost ``J`` (paper, equation 5), its gradient (Theorem 2) and the task errors.
+    """The multi-task cost, its gradient and the task errors.
+
+    Multi-task cost ``J`` (paper, equation 5), its gradient (Theorem 2) and the task errors.
 
     Parameters
     ----------

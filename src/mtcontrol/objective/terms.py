@@ -40,7 +40,10 @@ class PreparedTarget:
 
 
 def is_prepared(targets) -> bool:
-    """Whether ``targets`` are :class:`PreparedTarget` s already (then nothing is redone)."""
+    """Whether the targets are prepared already.
+
+    Whether ``targets`` are :class:`PreparedTarget` s already (then nothing is redone).
+    """
     return bool(targets) and all(isinstance(t, PreparedTarget) for t in targets)
 
 
@@ -89,7 +92,10 @@ def resolve_weights(weights, targets) -> np.ndarray:
 
 
 def check_parameters(W, B, C, D, targets):
-    """Validate controller parameters against prepared targets; return float64 copies."""
+    """Validate controller parameters against prepared targets.
+
+    Validate controller parameters against prepared targets; return float64 copies.
+    """
     W = np.asarray(W, dtype=float)
     B = np.asarray(B, dtype=float)
     C = np.asarray(C, dtype=float)
@@ -113,7 +119,10 @@ def check_parameters(W, B, C, D, targets):
 
 
 def task_terms(t: PreparedTarget, A_L, B, C):
-    """H2 error of one task, its error estimate and the blocks that Theorem 2 needs."""
+    """The H2 error of one task and what Theorem 2 needs.
+
+    H2 error of one task, its error estimate and the blocks that Theorem 2 needs.
+    """
     e = h2_error(t.gramian, A_L, B, C, gradient=True)
     return e.value, e.error, *e.gradient
 

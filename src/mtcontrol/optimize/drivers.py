@@ -393,7 +393,9 @@ def _normalize_runs(objective, normalize, rows, x, f, g):
 
 def batch_gradient_descent(objective, x0, *, maxiter=5000, step0=1e-2, ftol=1e-13,
                            patience=50, callback=None):
-    """The paper's procedure: gradient descent with backtracking, for a batch of starts.
+    """Gradient descent with backtracking for a batch of starts.
+
+    The paper's procedure: gradient descent with backtracking, for a batch of starts.
 
     (:func:`mtcontrol.fit` runs it on the paper's coordinates, in which the gains
     ``D_i`` are optimized directly.)  The step grows by 1.2 after each accepted step and halves on

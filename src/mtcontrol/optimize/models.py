@@ -1,4 +1,6 @@
-"""Trust-region model Hessians: dense, spectral, and for Hessians with an arrow structure.
+"""Trust-region model Hessians: dense, spectral and arrow.
+
+Trust-region model Hessians: dense, spectral, and for Hessians with an arrow structure.
 
 Problem-agnostic, like :mod:`mtcontrol.optimize` (which uses it): nothing here imports
 from the package but :mod:`mtcontrol.optimize.subproblems`.  An :class:`Arrow` says that the
@@ -256,7 +258,9 @@ class _LowRankTerms:
 
 
 class ArrowModel(_LowRankTerms):
-    """Model Hessians ``A + U diag(c) U^T`` of ``K`` runs: an arrow ``A`` and SR1 terms.
+    """Arrow model Hessians with SR1 terms.
+
+    Model Hessians ``A + U diag(c) U^T`` of ``K`` runs: an arrow ``A`` and SR1 terms.
 
     ``A`` (``A_ss`` (K, s, s), ``A_is`` (K, M, b, s), ``A_ii`` (K, M, b, b)) is the
     finite-difference Hessian of the last refresh (:func:`arrow_fd_hessian`); each
@@ -330,7 +334,9 @@ class ArrowModel(_LowRankTerms):
 
 
 def fd_hessian(objective, x, g, *, rel=1e-6):
-    """Hessians at the points ``x`` (R, P) by forward differences of analytic gradients.
+    """Hessians by forward differences of gradients.
+
+    Hessians at the points ``x`` (R, P) by forward differences of analytic gradients.
 
     All ``R * P`` perturbed points go to ``objective.evaluate`` in one batch.  The step
     in coordinate ``j`` is ``rel * (1 + |x_j|)``; a coordinate whose forward point is

@@ -104,7 +104,9 @@ def cholesky_step(H, g, delta, sigma0=0.0, rtol=1e-2, maxit=12):
 
 
 def dense_steps(Hs, gs, delta, shift, idx):
-    """Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``), radii ``delta``.
+    """Trust-region steps for a batch of dense models.
+
+    Trust-region steps for the rows of ``Hs``, ``gs`` (runs ``idx``), radii ``delta``.
 
     By :func:`cholesky_step` from ``CHOLESKY_MIN_PARAMS`` parameters on
     (warm-started from, and updating, the shifts ``shift[idx]``); by one batched
@@ -216,7 +218,9 @@ class _LowRankFactor:
 
 
 class ArrowFactor(_LowRankFactor):
-    """``H = A + U diag(c) U^T``, ``A`` an arrow, and factorizations of ``H + sigma I``.
+    """An arrow plus low-rank ``H`` and its factorizations.
+
+    ``H = A + U diag(c) U^T``, ``A`` an arrow, and factorizations of ``H + sigma I``.
 
     ``A`` (``ss``, ``bs``, ``bb``: ``A_ss``, ``A_is``, ``A_ii``) is diagonalized block by
     block once, ``A_ii = Q_i diag(lam_i) Q_i^T``, so that for any shift the blocks

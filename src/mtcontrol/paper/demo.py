@@ -1,4 +1,6 @@
-"""The paper's Figure 2 example end to end (``mtcontrol demo``, :func:`run_demo`).
+"""The paper's Figure 2 example end to end.
+
+The paper's Figure 2 example end to end (``mtcontrol demo``, :func:`run_demo`).
 
 One neural controller of order ``N`` (3, as in the paper) for four plants -- an
 aircraft, a pendulum, a pendulum with friction and a bicycle -- switched between them
@@ -80,7 +82,9 @@ def run_demo(out, *, order=3, seed=0, restarts=None, maxiter=None, z_max=5.0,
              gain_penalty=0.0, delta=1e-2, horizon=10.0, progress=False,
              open_loop_maxiter=None, max_extra_order=3, plots=True, output=DEFAULT_OUTPUT,
              dynamic_range_slack=None, max_memory="auto") -> dict:
-    """Run the demo and write its files; returns the summary (also ``summary.json``).
+    """Run the demo and write its files; return its summary.
+
+    Run the demo and write its files; returns the summary (also ``summary.json``).
 
     Parameters
     ----------

@@ -1,4 +1,6 @@
-"""The paper's random-target experiments (Figures 3, 4 and 5) as sweeps of :class:`Task`.
+"""The paper's random-target experiments, Figures 3-5.
+
+The paper's random-target experiments (Figures 3, 4 and 5) as sweeps of :class:`Task`.
 
 Protocols (the paper's Section 5 and Figs. 3-5)
     ``fig3``: 17 sets of ``M = 5`` targets, ``N = 1..8``.
@@ -312,7 +314,9 @@ def protocol_tasks(protocol, *, seed: int = 0, quick: bool = False, sets: int | 
 
 
 def figure_tasks(figures: Iterable[str], **options) -> list[Task]:
-    """The tasks behind a list of figures (``"fig3"``, ``"fig4"``, ``"fig5"``, ``"all"``).
+    """The tasks behind a list of figures.
+
+    The tasks behind a list of figures (``"fig3"``, ``"fig4"``, ``"fig5"``, ``"all"``).
 
     Figures that share a protocol (4 and 5) share its tasks; ``options`` go to
     :func:`protocol_tasks` (``sizes`` applies to ``fig4``'s protocol, ``orders`` to
@@ -364,7 +368,9 @@ def _grouped(rows, experiment, by) -> dict:
 
 
 def box_summary(rows, figure: str) -> list[dict]:
-    """Per ``N`` (``fig3``) or per ``M`` (``fig4``): our box statistics and the paper's.
+    """Box statistics per ``N`` or ``M``, ours and the paper's.
+
+    Per ``N`` (``fig3``) or per ``M`` (``fig4``): our box statistics and the paper's.
 
     Returns
     -------
@@ -386,7 +392,9 @@ def box_summary(rows, figure: str) -> list[dict]:
 
 
 def mean_summary(rows) -> list[dict]:
-    """Figure 5: per ``M``, the mean fitted cost and the mean Theorem 3 bound over the sets.
+    """Figure 5: mean fitted cost and mean bound per ``M``.
+
+    Figure 5: per ``M``, the mean fitted cost and the mean Theorem 3 bound over the sets.
 
     Returns
     -------

@@ -1,4 +1,6 @@
-"""The four benchmark plants of the paper's Figure 2 example and their LQG controllers.
+"""The paper's benchmark plants and their LQG controllers.
+
+The four benchmark plants of the paper's Figure 2 example and their LQG controllers.
 
 The plants (paper eq. 21, parameters from Astrom & Murray, *Feedback Systems*) are
 second-order single-input single-output systems ``x' = A x + B u``, ``y = C x``:
@@ -57,7 +59,9 @@ def _ss(A, B, C, name):
 
 
 def benchmark_plants(parameters=None) -> dict:
-    """The four plants of the Figure 2 example (misprints fixed, see the module docstring).
+    """The four plants of the Figure 2 example.
+
+    The four plants of the Figure 2 example (misprints fixed, see the module docstring).
 
     Parameters
     ----------
@@ -93,7 +97,9 @@ def benchmark_plants(parameters=None) -> dict:
 
 
 def benchmark_controllers(plants=None) -> dict:
-    """The LQG controller (:func:`lqg_controller`, identity weights) of every plant.
+    """The LQG controller of every benchmark plant.
+
+    The LQG controller (:func:`lqg_controller`, identity weights) of every plant.
 
     Parameters
     ----------

@@ -1,4 +1,6 @@
-"""Paper-style figures (PNG), drawn on :class:`matplotlib.figure.Figure` objects.
+"""Paper-style figures.
+
+Paper-style figures (PNG), drawn on :class:`matplotlib.figure.Figure` objects.
 
 Nothing here touches pyplot's global state, so the functions run headless and in
 threads.  Colours are the paper's (MATLAB's defaults): blue ``(0, 0.447, 0.741)``,
@@ -119,7 +121,9 @@ def box_plot(groups, *, xlabel: str, ylabel: str = r"$\mathcal{J}$", title: str 
 
 
 def mean_plot(M, cost, bound, *, reference=None, title: str | None = None, path=None) -> Figure:
-    """Figure 5: mean fitted cost (red) and mean Theorem 3 bound (blue) against ``M``.
+    """Figure 5: mean fitted cost and mean bound against ``M``.
+
+    Figure 5: mean fitted cost (red) and mean Theorem 3 bound (blue) against ``M``.
 
     Parameters
     ----------

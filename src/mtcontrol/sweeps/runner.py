@@ -1,4 +1,6 @@
-"""Resumable parallel sweeps of fits: tasks, a crash-safe result store, and executors.
+"""Resumable parallel sweeps: tasks and executors.
+
+Resumable parallel sweeps of fits: tasks, a crash-safe result store, and executors.
 
 A sweep is a list of :class:`Task` objects, one fit each (a set of random targets, a
 number of targets ``M``, a controller order ``N``, a method and a seed).

@@ -104,7 +104,10 @@ STORE_FILES = (JSONL_NAME, CSV_NAME, LOCK_NAME)
 
 
 def row_key(row: dict) -> tuple:
-    """The task key of a row (``bound`` is recorded as whether a bound was asked for)."""
+    """The task key of a row.
+
+    The task key of a row (``bound`` is recorded as whether a bound was asked for).
+    """
     return tuple(row[f] for f in TASK_FIELDS[:-1]) + (row["bound"] is not None,)
 
 
@@ -120,7 +123,9 @@ def sort_key(row: dict) -> tuple:
 
 
 class ResultStore:
-    """The rows of a sweep directory, in ``results.jsonl``; use as a context manager.
+    """The rows of a sweep directory.
+
+    The rows of a sweep directory, in ``results.jsonl``; use as a context manager.
 
     Entering takes an exclusive lock on the directory (``.results.lock``; the lock dies
     with its process, even on SIGKILL), reads every complete row and cuts off an
@@ -232,7 +237,10 @@ class ResultStore:
         self.rows[key] = row
 
     def append(self, row: dict) -> None:
-        """Add a row and make it durable: one ``write`` of the whole line, then ``fsync``."""
+        """Add a row and make it durable.
+
+        Add a row and make it durable: one ``write`` of the whole line, then ``fsync``.
+        """
         problem = row_problem(row, ROW_FIELDS)
         if problem:
             raise InvalidInputError(f"not a valid result row: {problem}")
