@@ -14,7 +14,9 @@ from mtcontrol.optimize.models import (
     SOLVERS,
     Arrow,
     ArrowModel,
+    DenseModel,
     SpectralModel,
+    TrustRegionModel,
     arrow_fd_hessian,
     choose_solver,
     fd_hessian,
@@ -22,6 +24,8 @@ from mtcontrol.optimize.models import (
 )
 from mtcontrol.optimize.subproblems import (
     ArrowFactor,
+    DenseFactor,
+    ShiftedFactor,
     SpectralFactor,
     eigen_steps,
     more_sorensen_step,
@@ -326,3 +330,19 @@ def test_a_fit_outside_the_tuned_sizes_takes_a_structured_path_and_finishes(M, N
     assert np.isfinite(result.cost)
     again = mtcontrol.fit(targets, N, seed=0, restarts=2, maxiter=15)
     assert again.cost == result.cost
+
+
+def test_models_and_factors_have_their_one_interface():
+    # The driver sees every model through TrustRegionModel, the subproblem solvers every
+    # H through ShiftedFactor (as scipy's trust-region subproblems share one base).
+    rng = np.random.default_rng(0)
+    s, b, nb = 3, 2, 2
+    P = s + b * nb
+    for model in (DenseModel(2, P), SpectralModel(2, P, None, 4),
+                  ArrowModel(Arrow(s, b), 2, P, "arrow", rank=4)):
+        assert isinstance(model, TrustRegionModel), type(model).__name__
+    H = rng.standard_normal((P, P))
+    H = H + H.T
+    lam = np.linalg.eigvalsh(H)
+    for factor in (DenseFactor(H), SpectralFactor(lam, np.zeros((P, 0)), np.zeros(0))):
+        assert isinstance(factor, ShiftedFactor), type(factor).__name__

@@ -33,6 +33,7 @@ work (:func:`solver_work`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -49,7 +50,7 @@ from mtcontrol.optimize.subproblems import (
 __all__ = ["Arrow", "ArrowModel", "DenseModel", "SpectralModel", "SOLVERS",
            "ARROW_MIN_PARAMS", "ARROW_OVERHEAD", "SPECTRAL_OVERHEAD",
            "FACTORIZATIONS_PER_STEP", "solver_work", "choose_solver", "fd_hessian",
-           "arrow_fd_hessian", "arrow_to_dense"]
+           "arrow_fd_hessian", "arrow_to_dense", "TrustRegionModel"]
 
 #: Subproblem solvers of :func:`mtcontrol.optimize.drivers.batch_trust_region`.
 SOLVERS = ("dense", "spectral", "arrow", "cg")
@@ -219,6 +220,30 @@ def _sr1_terms(model, rows, step, y):
     den = np.einsum("kp,kp->k", r, step)
     upd = np.abs(den) > 1e-8 * np.linalg.norm(r, axis=1) * np.linalg.norm(step, axis=1)
     return upd, r, den
+
+
+@runtime_checkable
+class TrustRegionModel(Protocol):
+    """The interface of the trust region's model Hessians.
+
+    The models of :func:`~mtcontrol.optimize.drivers.batch_trust_region`:
+    :class:`DenseModel`, :class:`SpectralModel` and :class:`ArrowModel` hold one model
+    per run of a batch of ``K`` runs of ``P`` parameters, and the driver needs no more
+    of them than this (a new model only implements it).
+    """
+
+    @property
+    def full(self) -> np.ndarray:
+        """(K,) bool: runs whose model must be refreshed before its next update."""
+
+    def refresh(self, objective, rows, x, g, *, initial=False) -> None:
+        """Rebuild the models of ``rows`` at ``x`` (finite-difference Hessians)."""
+
+    def update(self, rows, step, y) -> None:
+        """The SR1 update of the models of ``rows`` by ``step`` and gradient change ``y``."""
+
+    def steps(self, rows, gs, sc, delta, shift):
+        """Trust-region steps of ``rows`` (radii ``delta``): ``(steps, predicted)``."""
 
 
 class _LowRankTerms:

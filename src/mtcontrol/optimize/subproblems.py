@@ -15,6 +15,7 @@ truncated conjugate gradients (:func:`steihaug_step`), which need only products 
 from __future__ import annotations
 
 import math
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf as potrf
@@ -25,7 +26,7 @@ from scipy.linalg.lapack import dtrtrs as trtrs
 
 __all__ = ["eigen_steps", "cholesky_step", "dense_steps", "ArrowFactor", "DenseFactor",
            "SpectralFactor", "more_sorensen_step", "steihaug_step", "CG_MAXITER",
-           "CHOLESKY_MIN_PARAMS"]
+           "CHOLESKY_MIN_PARAMS", "ShiftedFactor"]
 
 #: Conjugate-gradient iterations per subproblem at most (Steihaug's method).
 CG_MAXITER = 200
@@ -170,6 +171,35 @@ def _unit_weights(U, c):
     sizes to cancel (SR1 weights range over 1e-3..1e8, and the capacitance of the
     plain form came out numerically singular in a third of the factorizations)."""
     return U * np.sqrt(np.abs(c)), np.sign(c)
+
+
+@runtime_checkable
+class ShiftedFactor(Protocol):
+    """The interface of a model ``H`` to the subproblem solvers.
+
+    What :func:`more_sorensen_step` and :func:`steihaug_step` use:
+    :class:`DenseFactor`, :class:`SpectralFactor` and :class:`ArrowFactor` keep ``H`` in
+    their own form and factorize its shifts ``H + sigma I``; the subproblem solvers
+    need no more of them than this.
+    """
+
+    def diagonal(self) -> np.ndarray:
+        """The diagonal of ``H``."""
+
+    def norm_bound(self) -> float:
+        """An upper bound on every ``|eigenvalue|`` of ``H``."""
+
+    def times(self, v) -> np.ndarray:
+        """``H v``."""
+
+    def factor(self, sigma) -> bool:
+        """Factorize ``H + sigma I``; whether it is positive definite."""
+
+    def solve(self, r) -> np.ndarray:
+        """``(H + sigma I)^-1 r`` with the last factorization."""
+
+    def inverse_quadratic(self, p) -> float:
+        """``p^T (H + sigma I)^-1 p`` with the last factorization."""
 
 
 class _LowRankFactor:
