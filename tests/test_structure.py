@@ -388,3 +388,20 @@ def test_import_and_version_load_nothing_heavy():
 def mtcontrol_version():
     import mtcontrol
     return mtcontrol.__version__
+
+
+def test_the_readme_layout_table_states_the_rules():
+    # The README's "Layout of the package" table says what each folder imports; it is
+    # the rules above, so that it cannot drift from the code.
+    readme = (SRC.parent / "README.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in readme.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 3 and cells[0].startswith("`") and cells[0].split("`")[1].endswith("/"):
+            name = cells[0].split("`")[1].rstrip("/")
+            said = cells[1].split(";")[0]
+            rows[name] = set() if said == "nothing" else {
+                "" if w.strip() == "ground" else w.strip() for w in said.split(",")}
+    assert set(rows) == set(FOLDERS[1:-2]), sorted(rows)
+    for name, said in rows.items():  # (the ground may go unsaid)
+        assert said - {""} == RULES[name] - {""}, (name, said, RULES[name])
