@@ -140,9 +140,9 @@ def ramp_run(result, plant_of, lo, hi, impulse=RAMP_IMPULSE, t_end=30.0):
     for key, run in runs.items():
         ok = run.diverged_at is None and run.t.size == T.size
         out[key] = {"diverged_at": run.diverged_at,
-                    "deviation": float(np.max(np.abs(run.y - y_ideal))) / peak if ok
+                    "deviation": float(np.max(np.abs(run.y.T - y_ideal))) / peak if ok
                     else math.inf,
-                    "final_output": float(np.abs(run.y[-1]).max())}
+                    "final_output": float(np.abs(run.y[:, -1]).max())}
     return out
 
 

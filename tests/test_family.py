@@ -272,9 +272,12 @@ def test_a_constant_parameter_gives_the_fixed_task_simulation(family):
                                            T, size=1e-7, x_eq=member.x_eq)
     for path in (theta, lambda t: theta, (np.array([0.0, 5.0]), np.array([theta, theta]))):
         run = mtcontrol.simulate_family(family, pendulum, path, 5.0, impulse=1e-7, points=101)
-        np.testing.assert_allclose(run.y / 1e-7, reference,
-                                   atol=1e-6 * np.abs(reference).max())
-        np.testing.assert_allclose(run.x_ref, np.broadcast_to(member.x_eq, run.x_ref.shape))
+        assert isinstance(run, control.TimeResponseData) and run.y.shape == (1, 101)
+        np.testing.assert_allclose(run.y / 1e-7, reference.y,
+                                   atol=1e-6 * np.abs(reference.y).max())
+        np.testing.assert_allclose(run.x_ref, np.broadcast_to(member.x_eq[:, None],
+                                                              run.x_ref.shape))
+        assert run.x.shape == (2 + family.N, 101) and run.nplant == 2
 
 
 def test_the_bias_and_the_command_offset_move_with_the_parameter(family):
@@ -282,7 +285,7 @@ def test_the_bias_and_the_command_offset_move_with_the_parameter(family):
     run = mtcontrol.simulate_family(family, pendulum, path, 3.0, impulse=0.0, points=61)
     # The bias follows the schedule by Theorem 1 along the path.
     d, _ = family.controller.bias_for_pre_activation(family.pre_activations(run.theta))
-    np.testing.assert_allclose(run.bias, d)
+    np.testing.assert_allclose(run.bias, d.T)
     # Without input the network follows its own reference and commands nothing.
     assert np.all(run.u == 0) and np.all(run.y == 0)
     # Subtracting the moving equilibrium instead leaves the state's lag in the command.

@@ -35,8 +35,7 @@ loop of :func:`mtcontrol.simulation.nonlinear_impulse_response`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+import control
 import numpy as np
 import scipy.integrate
 import scipy.interpolate
@@ -54,41 +53,57 @@ __all__ = ["FamilyRun", "simulate_family", "parameter_path", "OFFSETS"]
 OFFSETS = ("trajectory", "equilibrium", "fixed")
 
 
-@dataclass
-class FamilyRun:
-    """The result of :func:`simulate_family`.
+class FamilyRun(control.TimeResponseData):
+    """The result of :func:`simulate_family`, a ``control.TimeResponseData``.
 
-    Attributes
+    Signals (signal first, then time, as in python-control and
+    :class:`mtcontrol.simulation.SwitchingRun`): outputs ``y[i]``, the plant outputs;
+    inputs ``u[i]``, the command ``C x - offset`` (without the impulse); states
+    ``plant_x[i]`` and ``neural_x[i]`` (the network's absolute state).
+
+    Parameters
     ----------
     t : (K,) ndarray
         Times.
+    y : (p, K) ndarray
+        Plant outputs.
+    x : (n_p + N, K) ndarray
+        The plant's state, then the network's absolute state.
+    u : (m_p, K) ndarray
+        The command.
+    nplant : int
+        The plant's state size ``n_p``.
     theta : (K,) ndarray
         The family parameter.
-    y : (K, p) ndarray
-        Plant output.
-    x : (K, N) ndarray
-        The network's (absolute) state.
-    u : (K, m_p) ndarray
-        The command ``C x - offset`` (without the impulse).
-    bias : (K, N) ndarray
+    bias : (N, K) ndarray
         The bias ``d(theta(t))`` the network ran with.
-    offset : (K, m_p) ndarray
+    offset : (m_p, K) ndarray
         The command offset subtracted from ``C x``.
-    x_ref : (K, N) ndarray
+    x_ref : (N, K) ndarray
         The network's unforced trajectory ``xbar`` under the bias schedule.
     diverged_at : float or None
         Time at which the plant state left ``|x_p| <= blowup`` (the run stops), or None.
     """
 
-    t: np.ndarray
-    theta: np.ndarray
-    y: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    bias: np.ndarray
-    offset: np.ndarray
-    x_ref: np.ndarray
-    diverged_at: float | None = None
+    def __init__(self, t, y, x, u, *, nplant, theta, bias, offset, x_ref, diverged_at=None):
+        N = x.shape[0] - nplant
+        super().__init__(t, y, x, u, output_labels=_labels("y", y.shape[0]),
+                         input_labels=_labels("u", u.shape[0]),
+                         state_labels=_labels("plant_x", nplant) + _labels("neural_x", N),
+                         title="Plant family, parameter varying", sysname="scheduled network")
+        self.nplant = int(nplant)
+        self.theta = np.asarray(theta, dtype=float)
+        self.bias, self.offset, self.x_ref = bias, offset, x_ref
+        self.diverged_at = diverged_at
+
+    @property
+    def network_states(self) -> np.ndarray:
+        """The network's absolute state, ``(N, K)``."""
+        return self.x[self.nplant:]
+
+
+def _labels(prefix, n):
+    return [f"{prefix}[{i}]" for i in range(n)]
 
 
 def parameter_path(theta, t_end):
@@ -273,5 +288,7 @@ def _run(result, plant_of, path, sol, n_p, offset, x_eq0):
                  "fixed": np.broadcast_to(x_eq0, x_eq.shape)}[offset]
     y = np.array([as_plant(plant_of(th)).C @ xp for th, xp in zip(theta, sol.y[:n_p].T)])
     diverged = float(sol.t_events[0][0]) if sol.status == 1 else None
-    return FamilyRun(t=sol.t, theta=theta, y=y.reshape(theta.size, -1), x=x_ref + e, u=u,
-                     bias=d, offset=reference @ c.C.T, x_ref=x_ref, diverged_at=diverged)
+    states = np.vstack([sol.y[:n_p], (x_ref + e).T])
+    return FamilyRun(sol.t, y.reshape(theta.size, -1).T, states, u.T, nplant=n_p,
+                     theta=theta, bias=d.T, offset=(reference @ c.C.T).T, x_ref=x_ref.T,
+                     diverged_at=diverged)
