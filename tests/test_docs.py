@@ -7,12 +7,15 @@ import re
 from pathlib import Path
 
 import pytest
-from docutils.frontend import get_default_settings
-from docutils.parsers.rst import Parser
 
 import mtcontrol
 
+# The docs extra (pip install ".[docs]"); without it these checks are skipped, as the
+# Dask test is without its extra.
+pytest.importorskip("docutils")
 sphinx_autosummary = pytest.importorskip("sphinx.ext.autosummary")
+from docutils.frontend import get_default_settings  # noqa: E402
+from docutils.parsers.rst import Parser  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
