@@ -269,7 +269,7 @@ def test_a_constant_parameter_gives_the_fixed_task_simulation(family):
     theta, T = 0.45, np.linspace(0.0, 5.0, 101)
     member = family.at(theta)
     reference = nonlinear_impulse_response(pendulum(theta), family.controller, member.bias,
-                                           T, size=1e-7, x_eq=member.x_eq).y.T
+                                           T, size=1e-7, x_eq=member.x_eq)
     for path in (theta, lambda t: theta, (np.array([0.0, 5.0]), np.array([theta, theta]))):
         run = mtcontrol.simulate_family(family, pendulum, path, 5.0, impulse=1e-7, points=101)
         assert isinstance(run, control.TimeResponseData) and run.y.shape == (1, 101)
