@@ -122,9 +122,9 @@ def test_corrected_theorem3_holds_on_random_mimo_sets():
 
 @pytest.mark.slow
 def test_corrected_theorem3_holds_on_hundreds_of_random_mimo_sets():
-    # 500 sets here (about 30 s); benchmarks/paper_checks.py runs 2,500 with independent
+    # 300 sets here (about 15 s); benchmarks/paper_checks.py runs 2,500 with independent
     # balancing and H-infinity code.
-    assert check_corrected_readings(500, seed=2) > 375
+    assert check_corrected_readings(300, seed=2) > 225
 
 
 def test_printed_theorem3_is_mostly_vacuous_on_the_fig4_sets():
