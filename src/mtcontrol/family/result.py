@@ -17,9 +17,16 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from .._serialize import atomic_write_text, dumps, jsonable, read_json
+from .._serialize import jsonable
 from ..exceptions import InvalidInputError
-from ..fitting.results import FORMAT_VERSION, FitResult, TaskViews, costs_close, family_fields
+from ..fitting.results import (
+    FORMAT_VERSION,
+    FitResult,
+    PersistentResult,
+    TaskViews,
+    costs_close,
+    family_fields,
+)
 from ..lti import hurwitz
 from ..model.controller import NeuralController
 from ..model.targets import Target, to_statespace
@@ -88,7 +95,7 @@ class FamilyMember(TaskViews):
 
 
 @dataclass
-class FamilyResult:
+class FamilyResult(PersistentResult):
     """The outcome of :func:`fit_family`.
 
     Attributes
@@ -299,13 +306,7 @@ class FamilyResult:
         -------
         FamilyResult
         """
-        if not isinstance(data, dict) or data.get("format") != cls.FORMAT:
-            found = data.get("format") if isinstance(data, dict) else type(data).__name__
-            raise InvalidInputError(f"not an {cls.FORMAT} (format is {found!r})")
-        version = data.get("version")
-        if type(version) is not int or version != FORMAT_VERSION:
-            raise InvalidInputError(f"unsupported {cls.FORMAT} version {version!r} (this "
-                                    f"mtcontrol reads version {FORMAT_VERSION})")
+        cls._check_header(data)
         fields = family_fields(data)
         spec = fields.pop("schedule")
         try:
@@ -321,40 +322,6 @@ class FamilyResult:
                                                  fields.pop("C")), schedule=sched, **fields)
         _check_consistent(result)
         return result
-
-    def save(self, path):
-        """Write :meth:`to_dict` as strict JSON, atomically (parents created).
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            The file.
-
-        Returns
-        -------
-        pathlib.Path
-            The file written.
-        """
-        return atomic_write_text(path, dumps(self.to_dict()))
-
-    @classmethod
-    def load(cls, path) -> FamilyResult:
-        """Read a result written by :meth:`save`; errors name the file and the field.
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            The file.
-
-        Returns
-        -------
-        FamilyResult
-        """
-        data = read_json(path, "FamilyResult")
-        try:
-            return cls.from_dict(data)
-        except ValueError as exc:
-            raise InvalidInputError(f"{path}: {exc}") from None
 
 
 def _check_consistent(result: FamilyResult) -> None:

@@ -36,8 +36,8 @@ from ..model.targets import Target, as_plant, as_target, as_targets, h2_norm_squ
 from ..objective.reference import evaluate_cost
 from ..optimize.drivers import STOP_REASONS
 
-__all__ = ["TaskViews", "FitResult", "AdaptResult", "FORMAT_VERSION", "STATUS_MESSAGES",
-           "stop_status", "warn_unconverged", "fit_fields", "check_fit_result",
+__all__ = ["TaskViews", "PersistentResult", "FitResult", "AdaptResult", "FORMAT_VERSION",
+           "STATUS_MESSAGES", "stop_status", "warn_unconverged", "fit_fields", "check_fit_result",
            "adapt_fields", "check_adapt_result", "family_fields", "costs_close",
            "COST_RTOL", "COST_ERROR_FACTOR"]
 
@@ -536,7 +536,7 @@ class TaskViews:
         return self.controller.N
 
 
-class _Persistent:
+class PersistentResult:
     """``save``/``load`` over ``to_dict``/``from_dict`` and a format name."""
 
     FORMAT = ""
@@ -591,7 +591,7 @@ class _Persistent:
 
 
 @dataclass
-class FitResult(TaskViews, _Persistent):
+class FitResult(TaskViews, PersistentResult):
     """The outcome of a fit.
 
     The outcome of :func:`mtcontrol.fit` (and of :func:`mtcontrol.fit_closed_loop`).
@@ -932,7 +932,7 @@ class FitResult(TaskViews, _Persistent):
 
 
 @dataclass
-class AdaptResult(TaskViews, _Persistent):
+class AdaptResult(TaskViews, PersistentResult):
     """The outcome of :func:`mtcontrol.adapt`.
 
     Attributes
