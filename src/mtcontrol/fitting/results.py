@@ -575,8 +575,9 @@ class PersistentResult:
 
     @classmethod
     def load(cls, path):
-        """Read a result written by :meth:`save`; errors name the file and the field
-        (see :meth:`from_dict` for what is checked).
+        """Read a result written by :meth:`save`.
+
+        Errors name the file and the field (:meth:`from_dict` says what is checked).
 
         Parameters
         ----------
