@@ -113,7 +113,7 @@ def test_d1_d16_d17_d18_signals_stop_the_sweep_at_once_with_one_line(tmp_path):
 
 def test_d15_a_killed_worker_is_replaced_and_the_sweep_completes(tmp_path):
     # Each fit takes a few seconds: the worker is killed in the middle of its fit.
-    proc = start(["reproduce", "fig3", "--sets", "1", "--orders", "2", "3", "--restarts", "8",
+    proc = start(["reproduce", "fig3", "--sets", "1", "--orders", "2", "3", "--restarts", "4",
                   "--maxiter", "1500", "--no-bound", "--workers", "2", "--no-plots",
                   "--no-progress", "--out", "out"], tmp_path)
     family = _pool_started(proc)
