@@ -79,10 +79,15 @@ class Schedule:
     def __repr__(self) -> str:
         return f"Schedule({self.kind!r}, {self.lo:g}, {self.hi:g})"
 
+    def _unit(self, thetas) -> np.ndarray:
+        """``s``: the training range mapped onto [-1, 1], where the Legendre basis lives."""
+        t = np.atleast_1d(np.asarray(thetas, dtype=float))
+        return (2.0 * t - self.lo - self.hi) / (self.hi - self.lo)
+
     def basis(self, thetas) -> np.ndarray:
         """The basis functions at ``thetas``, (K, size).
 
-        The basis functions at ``thetas``: (K, size) (Legendre polynomials in ``s``).
+        The Legendre polynomials in ``s`` (:meth:`_unit`).
 
         Parameters
         ----------
@@ -93,8 +98,7 @@ class Schedule:
         -------
         (K, size) ndarray
         """
-        t = np.atleast_1d(np.asarray(thetas, dtype=float))
-        s = (2.0 * t - self.lo - self.hi) / (self.hi - self.lo)
+        s = self._unit(thetas)
         return legendre.legvander(s, self.degree)
 
     def basis_derivative(self, thetas) -> np.ndarray:
@@ -109,8 +113,7 @@ class Schedule:
         -------
         (K, size) ndarray
         """
-        t = np.atleast_1d(np.asarray(thetas, dtype=float))
-        s = (2.0 * t - self.lo - self.hi) / (self.hi - self.lo)
+        s = self._unit(thetas)
         columns = [legendre.legval(s, legendre.legder(np.eye(self.size)[k]))
                    if k else np.zeros_like(s) for k in range(self.size)]
         return np.stack(columns, axis=-1) * (2.0 / (self.hi - self.lo))

@@ -318,8 +318,7 @@ class FamilyResult(PersistentResult):
             raise InvalidInputError(f"field 'coefficients' has shape "
                                     f"{fields['coefficients'].shape}, expected "
                                     f"{(sched.size, N)} for the {sched.kind} schedule")
-        result = cls(controller=NeuralController(fields.pop("W"), fields.pop("B"),
-                                                 fields.pop("C")), schedule=sched, **fields)
+        result = cls._from_fields(fields, schedule=sched)
         _check_consistent(result)
         return result
 

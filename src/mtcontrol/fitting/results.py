@@ -560,6 +560,12 @@ class PersistentResult:
         return atomic_write_text(path, dumps(self.to_dict()))
 
     @classmethod
+    def _from_fields(cls, fields: dict, **extra):
+        """The result of checked ``fields``, its network rebuilt from ``W``, ``B``, ``C``."""
+        controller = NeuralController(fields.pop("W"), fields.pop("B"), fields.pop("C"))
+        return cls(controller=controller, **fields, **extra)
+
+    @classmethod
     def _check_header(cls, data) -> None:
         if not isinstance(data, dict) or data.get("format") != cls.FORMAT:
             if isinstance(data, dict):
@@ -925,9 +931,7 @@ class FitResult(TaskViews, PersistentResult):
         FitResult
         """
         cls._check_header(data)
-        fields = fit_fields(data)
-        result = cls(controller=NeuralController(fields.pop("W"), fields.pop("B"),
-                                                 fields.pop("C")), **fields)
+        result = cls._from_fields(fit_fields(data))
         check_fit_result(result)
         return result
 
@@ -1028,9 +1032,7 @@ class AdaptResult(TaskViews, PersistentResult):
         AdaptResult
         """
         cls._check_header(data)
-        fields = adapt_fields(data)
-        result = cls(controller=NeuralController(fields.pop("W"), fields.pop("B"),
-                                                 fields.pop("C")), **fields)
+        result = cls._from_fields(adapt_fields(data))
         check_adapt_result(result)
         return result
 
