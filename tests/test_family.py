@@ -157,6 +157,22 @@ def test_every_accepted_point_keeps_the_collocation_loops_stable(family):
     assert np.all(np.array(family.info["check_abscissa"]) < 0)
 
 
+def test_finishing_the_chosen_candidate_lowers_its_verified_cost(family):
+    finish = family.info["finish"]
+    chosen = family.info["verified_costs"][family.info["chosen"]]
+    assert finish["iterations"] > 0
+    assert finish["kept"] == (finish["verified_cost"] <= chosen)
+    if finish["kept"]:
+        assert family.info["closed_loop_cost"] == pytest.approx(finish["verified_cost"],
+                                                                 rel=1e-9)
+    unfinished = mtcontrol.fit_family(pendulum, THETAS, 2, restarts=4, open_loop_maxiter=60,
+                                      maxiter=60, collocation=2, finish_iter=0)
+    assert "finish" not in unfinished.info
+    assert unfinished.info["closed_loop_cost"] == pytest.approx(chosen, rel=1e-9)
+    assert family.info["closed_loop_cost"] <= unfinished.info["closed_loop_cost"]
+    assert unfinished.info["check_stable"] and family.info["check_stable"]
+
+
 def test_bad_family_arguments_are_rejected_first():
     with pytest.raises(InvalidInputError, match="thetas"):
         mtcontrol.fit_family(pendulum, [0.4, 0.2], 2)
@@ -164,6 +180,8 @@ def test_bad_family_arguments_are_rejected_first():
         mtcontrol.fit_family(pendulum, THETAS, 2, schedule="cubic")
     with pytest.raises(InvalidInputError, match="plant_of"):
         mtcontrol.fit_family("pendulum", THETAS, 2)
+    with pytest.raises(InvalidInputError, match="finish_iter"):
+        mtcontrol.fit_family(pendulum, THETAS, 2, finish_iter=-1)
     with pytest.raises(InvalidInputError, match="at least 3"):
         mtcontrol.fit_family(pendulum, [0.2, 0.6], 2, schedule="quadratic")
 
@@ -213,6 +231,24 @@ def test_the_interpolation_baseline_is_the_members_design_at_the_members(family)
         np.testing.assert_allclose(X, 0.5 * (a + b), rtol=1e-12)
     summary = report["summary"]["interpolated"]
     assert summary == {"points": 3, "stable": 3, "median": 0.0, "worst": 0.0}
+
+
+def mass_spring_damper(k):
+    return control.ss([[0.0, 1.0], [-k, -0.4]], [[0.0], [1.0]], [[1.0, 0.0]], 0.0)
+
+
+@pytest.mark.parametrize("seed", [3, 7])     # above interpolation before the finishing stage
+def test_the_network_beats_gain_scheduling_where_the_designs_barely_move(seed):
+    # the family of benchmarks/family.py with the thinnest margin: LQG interpolation
+    # from the five members is within 6.2e-7 of every design in median
+    members = np.linspace(1.0, 4.0, 9)[::2]
+    result = mtcontrol.fit_family(mass_spring_damper, members, 3, seed=seed)
+    summary = mtcontrol.family_report(result, mass_spring_damper,
+                                      np.linspace(1.0, 4.0, 81))["summary"]
+    network, interpolated = summary["network"], summary["interpolated"]
+    assert network["stable"] == interpolated["stable"] == 81
+    assert network["median"] < interpolated["median"]
+    assert network["worst"] <= 2 * interpolated["worst"]
 
 
 def test_the_report_scores_against_each_members_own_design(family):

@@ -22,12 +22,14 @@ closed-loop fit's (:mod:`mtcontrol.fitting.closed_loop`) on the scheduled object
    each candidate's loops checked for stability on a grid :data:`CHECK_POINTS` times
    finer than the members' spacing, the candidates whose loops depart from those of
    the interpolated training designs far more than the others' do set aside
-   (:data:`DEPARTURE_GUARD`), and the best verified one kept.
+   (:data:`DEPARTURE_GUARD`), and the best verified one kept;
+6. that one run on alone for :data:`FINISH_ITER` iterations, and kept finished if its
+   loops are still stable on the check grid and its verified cost did not rise.
 
-The search weight of the conditioning term is :data:`SEARCH_GAIN_PENALTY`, a thousand
+The search weight of the conditioning term is :data:`SEARCH_GAIN_PENALTY`, a hundred
 times below the closed-loop fit's: a family's loops are matched to relative errors of
 1e-7 to 1e-5, against which the closed-loop fit's weight decides the basin
-(``benchmarks/RESULTS.md``, "Plant families").
+(``benchmarks/RESULTS.md``, section 14).
 
 :class:`FamilyResult` holds the fit; :meth:`FamilyResult.at` gives the controller of
 any member (:class:`FamilyMember`: the pre-activation, gains, equilibrium, bias and
@@ -63,14 +65,15 @@ from .result import FamilyResult
 
 __all__ = ["fit_family", "family_members", "interpolated_design", "loop_comparison",
            "SEARCH_GAIN_PENALTY", "COLLOCATION_POINTS", "CHECK_POINTS", "FAMILY_BUDGET",
-           "POLISH_STAGE_ITER", "DEPARTURE_GUARD", "FAMILY_VERIFIED"]
+           "POLISH_STAGE_ITER", "DEPARTURE_GUARD", "FAMILY_VERIFIED", "FINISH_ITER"]
 
 #: The conditioning weight the family search runs with (the closed-loop fit's is
 #: :data:`mtcontrol._defaults.SEARCH_GAIN_PENALTY`): on the three families of
 #: ``benchmarks/family.py`` the closed-loop fit's weight leaves the mass-spring-damper
-#: family above LQG interpolation, no weight lets the networks grow huge, and this one
-#: gave the lowest errors with moderate networks (``benchmarks/RESULTS.md``).
-SEARCH_GAIN_PENALTY = 1e-8
+#: family above LQG interpolation, no weight lets the networks grow huge, and at a
+#: tenth of this one that family's basin depends on the seed (its median above
+#: interpolation's on 5 of 12 seeds, on none at this weight: ``benchmarks/RESULTS.md``).
+SEARCH_GAIN_PENALTY = 1e-7
 
 #: Collocation points per interval between consecutive training members (where the
 #: loops must stay stable during the fit), and the points per interval of the finer
@@ -92,7 +95,7 @@ FAMILY_VERIFIED = 8
 #: Trust-region iterations of each intermediate polishing stage (the closed-loop fit
 #: runs :data:`~mtcontrol.fitting.closed_loop.POLISH_ITER`): on the three families
 #: fewer of them reach the same loop errors in less time (``benchmarks/RESULTS.md``).
-POLISH_STAGE_ITER = 150
+POLISH_STAGE_ITER = 100
 
 #: A polished candidate whose loops depart from those of the interpolated training
 #: designs (at the collocation parameters) by more than this many times the least
@@ -102,6 +105,12 @@ POLISH_STAGE_ITER = 150
 #: training error and many times their error between the members,
 #: ``benchmarks/RESULTS.md``).
 DEPARTURE_GUARD = 4.0
+
+#: Trust-region iterations the chosen candidate runs on, alone, at the requested
+#: ``gain_penalty`` (the last polishing stage gives every candidate ``maxiter``): the
+#: candidates are still descending when one is chosen, and finishing only that one
+#: costs a fraction of polishing them all as far.
+FINISH_ITER = 700
 
 
 def _parameter_grid(thetas, per_interval):
@@ -249,7 +258,7 @@ def fit_family(plant_of, thetas, N, *, controller_of=None, schedule="affine",
                collocation=COLLOCATION_POINTS, seed=0, restarts=None, maxiter=None,
                open_loop_maxiter=None, weights="relative", z_max=Z_MAX, gain_penalty=0.0,
                search_gain_penalty=SEARCH_GAIN_PENALTY, init=None, stage_iter=30,
-               max_stages=12, progress=False) -> FamilyResult:
+               max_stages=12, finish_iter=FINISH_ITER, progress=False) -> FamilyResult:
     """Fit one network and a bias schedule to the closed loops of a plant family.
 
     Minimizes the :class:`~mtcontrol.objective.closed_loop.ClosedLoopObjective` of the
@@ -301,6 +310,9 @@ def fit_family(plant_of, thetas, N, *, controller_of=None, schedule="affine",
         the schedule) or a family fit of the same schedule.
     stage_iter, max_stages : int
         BFGS iterations per continuation stage and the most stages per start.
+    finish_iter : int
+        Trust-region iterations the chosen candidate runs on alone at ``gain_penalty``
+        (:data:`FINISH_ITER`; 0: none).
     progress : bool or None
         Show a progress bar (``None``: only on a terminal).
 
@@ -321,6 +333,7 @@ def fit_family(plant_of, thetas, N, *, controller_of=None, schedule="affine",
                                         (restarts, open_loop_maxiter, maxiter),
                                         FAMILY_BUDGET))
     stage_iter = check_positive_int("stage_iter", stage_iter)
+    finish_iter = check_positive_int("finish_iter", finish_iter, minimum=0)
     max_stages = check_positive_int("max_stages", max_stages, minimum=0)
     gain_penalty = check_gain_penalty(gain_penalty)
     search_weight = max(check_gain_penalty(search_gain_penalty, "search_gain_penalty"),
@@ -387,6 +400,9 @@ def fit_family(plant_of, thetas, N, *, controller_of=None, schedule="affine",
             if candidates.size:
                 best = _choice(checked, objective, run.x, thetas, designs, col_thetas,
                                col_plants, sched, info)
+            if best is not None and finish_iter:
+                run, best = _finish(objective, checked, run, best, gain_penalty, finish_iter,
+                                    callback, info)
     if best is not None:
         x, converged, nit, history, reason = (
             final.normalize(run.x[best]), bool(run.converged[best]), int(run.nit[best]),
@@ -413,7 +429,10 @@ def fit_family(plant_of, thetas, N, *, controller_of=None, schedule="affine",
         result.message = (f"{STATUS_MESSAGES[2]}; returned the best open-loop start, whose "
                           "loops are NOT all stable")
     else:
-        result.status, result.message = stop_status(converged, reason, nit, maxiter)
+        finished = info.get("finish", {}).get("kept", False)
+        result.status, result.message = stop_status(
+            converged, reason, nit, finish_iter if finished else maxiter,
+            "finish_iter" if finished else "maxiter")
     warn_unconverged(result)
     return result
 
@@ -422,8 +441,9 @@ def _choice(checked, objective, X, thetas, designs, col_thetas, col_plants, sche
     """The candidate to keep: the lowest training loop errors on the accurate path, among
     those whose loops are stable on the check grid and depart from the loops of the
     interpolated training designs at most :data:`DEPARTURE_GUARD` times as much as the
-    least departing candidate's (:func:`departure`).  Records ``verified_costs`` and
-    ``departures`` in ``info``; None if no candidate is verified."""
+    least departing candidate's (:func:`departure`).  Records ``verified_costs``,
+    ``departures`` and the ``chosen`` index in ``info``; None if no candidate is
+    verified."""
     verified = {k: checked.accurate_cost(x) for k, x in enumerate(X)}
     info["verified_costs"] = list(verified.values())
     ok = [k for k, c in verified.items() if np.isfinite(c)]
@@ -435,7 +455,24 @@ def _choice(checked, objective, X, thetas, designs, col_thetas, col_plants, sche
     low = min(gone.values())
     if np.isfinite(low):
         ok = [k for k in ok if gone[k] <= DEPARTURE_GUARD * low]
-    return min(ok, key=verified.get)
+    info["chosen"] = min(ok, key=verified.get)
+    return info["chosen"]
+
+
+def _finish(objective, checked, run, best, gain_penalty, finish_iter, callback, info):
+    """The chosen candidate run on alone for ``finish_iter`` iterations at
+    ``gain_penalty``, kept if its loops are still stable on the check grid (the search
+    sees only the collocation points) and its verified cost is not higher.  Returns the
+    run to report and the index of the result in it; records ``finish`` in ``info``."""
+    more = polish(objective, run.x[best][None], [gain_penalty], finish_iter, callback)
+    cost = checked.accurate_cost(more.x[0])
+    kept = bool(np.isfinite(cost) and cost <= info["verified_costs"][best])
+    info["finish"] = {"iterations": int(more.nit[0]), "verified_cost": float(cost),
+                      "kept": kept}
+    if not kept:
+        return run, best
+    return replace(more, nit=more.nit + run.nit[best],
+                   history=list(run.history) + list(more.history)), 0
 
 
 def departure(objective, x, thetas, designs, col_thetas, col_plants, sched) -> float:

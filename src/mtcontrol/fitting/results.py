@@ -454,7 +454,8 @@ FORMAT_VERSION = 1
 _NOT_CONVERGED = {"maxiter": 1, "stalled": 5, "pruned": 6}
 
 
-def stop_status(converged, reason=None, nit=0, maxiter=None) -> tuple[int, str]:
+def stop_status(converged, reason=None, nit=0, maxiter=None,
+                budget_name="maxiter") -> tuple[int, str]:
     """``(status, message)`` from the optimizer's verdict.
 
     ``(status, message)`` of a result from the optimizer's verdict on its kept run.
@@ -470,6 +471,8 @@ def stop_status(converged, reason=None, nit=0, maxiter=None) -> tuple[int, str]:
         Its accepted iterations.
     maxiter : int, optional
         The iteration budget (named in the message).
+    budget_name : str
+        The keyword that sets that budget, as the message names it.
 
     Returns
     -------
@@ -482,10 +485,10 @@ def stop_status(converged, reason=None, nit=0, maxiter=None) -> tuple[int, str]:
         return 0, f"converged after {nit} iterations: {why}"
     status = _NOT_CONVERGED.get(reason, 1)
     if status == 1:
-        budget = f"maxiter = {maxiter}" if maxiter is not None else "maxiter"
+        budget = f"{budget_name} = {maxiter}" if maxiter is not None else budget_name
         return 1, (f"not converged: {budget} reached ({nit} steps accepted) before the "
                    "convergence test was met; the result is the best point found, and a "
-                   "larger maxiter may lower its cost")
+                   f"larger {budget_name} may lower its cost")
     return status, f"{STATUS_MESSAGES[status]} (after {nit} iterations)"
 
 
