@@ -44,6 +44,7 @@ from .._defaults import BLOWUP, SIM_ATOL, SIM_RTOL, STIFF_METHOD
 from .._validation import check_choice, check_index, check_positive_float, check_positive_int
 from ..activation import sigmoid, softplus, softplus_increment
 from ..exceptions import InvalidInputError
+from ..model.iosys import signal_labels
 from ..model.targets import as_plant
 from .result import FamilyResult
 
@@ -87,9 +88,10 @@ class FamilyRun(control.TimeResponseData):
 
     def __init__(self, t, y, x, u, *, nplant, theta, bias, offset, x_ref, diverged_at=None):
         N = x.shape[0] - nplant
-        super().__init__(t, y, x, u, output_labels=_labels("y", y.shape[0]),
-                         input_labels=_labels("u", u.shape[0]),
-                         state_labels=_labels("plant_x", nplant) + _labels("neural_x", N),
+        super().__init__(t, y, x, u, output_labels=signal_labels("y", y.shape[0]),
+                         input_labels=signal_labels("u", u.shape[0]),
+                         state_labels=signal_labels("plant_x", nplant)
+                         + signal_labels("neural_x", N),
                          title="Plant family, parameter varying", sysname="scheduled network")
         self.nplant = int(nplant)
         self.theta = np.asarray(theta, dtype=float)
@@ -100,10 +102,6 @@ class FamilyRun(control.TimeResponseData):
     def network_states(self) -> np.ndarray:
         """The network's absolute state, ``(N, K)``."""
         return self.x[self.nplant:]
-
-
-def _labels(prefix, n):
-    return [f"{prefix}[{i}]" for i in range(n)]
 
 
 def parameter_path(theta, t_end):

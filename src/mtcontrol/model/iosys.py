@@ -14,7 +14,24 @@ import numpy as np
 from ..activation import sigmoid
 from ..exceptions import InvalidInputError
 
-__all__ = ["NeuralIOSystem", "default_labels"]
+__all__ = ["NeuralIOSystem", "default_labels", "signal_labels"]
+
+
+def signal_labels(prefix: str, n: int) -> list[str]:
+    """python-control's signal names ``prefix[0]``, ..., ``prefix[n-1]``.
+
+    Parameters
+    ----------
+    prefix : str
+        The signal's name.
+    n : int
+        How many.
+
+    Returns
+    -------
+    list of str
+    """
+    return [f"{prefix}[{i}]" for i in range(n)]
 
 
 def default_labels(m: int, p: int, N: int) -> dict:
@@ -35,8 +52,8 @@ def default_labels(m: int, p: int, N: int) -> dict:
     dict
         ``inputs``, ``outputs``, ``states`` (lists of str).
     """
-    return {"inputs": [f"y[{i}]" for i in range(m)], "outputs": [f"u[{i}]" for i in range(p)],
-            "states": [f"x[{i}]" for i in range(N)]}
+    return {"inputs": signal_labels("y", m), "outputs": signal_labels("u", p),
+            "states": signal_labels("x", N)}
 
 
 def _labels(given, default, what):

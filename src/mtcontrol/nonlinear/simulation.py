@@ -31,10 +31,11 @@ from ..exceptions import InvalidInputError
 from ..lti import time_grid
 from ..model.controller import NeuralController
 from ..model.feedback import neural_loop
+from ..model.iosys import signal_labels
 from ..model.targets import Plant, as_plant
 
 __all__ = ["nonlinear_impulse_response", "ImpulseResponse", "pre_activation_peak",
-           "integrate_loop", "signal_labels"]
+           "integrate_loop"]
 
 
 def _blowup_event(n_p, limit):
@@ -218,10 +219,6 @@ def pre_activation_peak(plant, neural: NeuralController, D, T, *, input=0, sign=
         x = E @ x if E is not None else scipy.linalg.expm(A * T[k]) @ B
         peak = max(peak, float(np.max(np.abs(neural.W @ x[n_p:]))))
     return peak
-
-
-def signal_labels(prefix, n):
-    return [f"{prefix}[{i}]" for i in range(n)]
 
 
 class ImpulseResponse(control.TimeResponseData):

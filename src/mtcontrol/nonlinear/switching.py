@@ -72,7 +72,8 @@ from ..model.feedback import (
     result_sign,
     signed,
 )
-from .simulation import integrate_loop, pre_activation_peak, signal_labels
+from ..model.iosys import signal_labels
+from .simulation import integrate_loop, pre_activation_peak
 
 __all__ = ["MECHANISMS", "DEFAULT_MECHANISM", "BIAS_ONLY", "EXCURSION", "DEFAULT_RAMP",
            "transition_risks", "matched_state_maps", "slow_ramp_time", "simulate_switching",
